@@ -1,0 +1,11 @@
+"""sb3-aerr: Auto-Encoding Recurrent Representations (AERR) for Stable-Baselines3."""
+
+import os
+
+from sb3_aerr.common.buffers import AERRReplayBuffer
+from sb3_aerr.sac import SAC, AERRPolicy
+
+with open(os.path.join(os.path.dirname(__file__), "version.txt")) as file_handler:
+    __version__ = file_handler.read().strip()
+
+__all__ = ["SAC", "AERRPolicy", "AERRReplayBuffer", "__version__"]

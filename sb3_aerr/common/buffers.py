@@ -1,0 +1,341 @@
+"""Replay buffer of AERR: single time steps with stored latents that updates refresh (paper, section 4)."""
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import BaseBuffer
+from stable_baselines3.common.vec_env import VecNormalize
+
+from sb3_aerr.common.type_aliases import AERRReplayBufferSamples, TensorObs
+
+# Row counter of a row never written: far from any real counter minus a lag.
+_UNWRITTEN = np.iinfo(np.int64).min // 2
+
+
+class AERRReplayBuffer(BaseBuffer):
+    """
+    Replay buffer for AERR-SAC, the paper's "fixed replay buffer" case (section 4).
+
+    Each step ``t`` stores ``O_t`` once (the successor ``O_{t+1}`` is read from step ``t + 1``;
+    only an episode's terminal observation gets a slot of its own), ``A_t``, ``A_{t-1}``,
+    ``R_t``, whether the episode terminated or ended at ``t``, the step's index in its episode,
+    its episode id, and the latent mean ``mu_t`` the agent computed when it acted. Sampling
+    ``t`` returns the stored context latents ``Z_{t-k}`` of ``t`` and ``t + 1`` with masks; an
+    update writes the recomputed ``mu_t`` and ``mu_{t+1}`` back with :meth:`update_latents`.
+
+    A lag is absent when it reaches before the episode start (its target is ``z_init = 0``) or
+    when the circular buffer has overwritten it (its target is unknown). The second case is
+    detected with a global row counter, not position arithmetic, so it stays right after
+    wraparound.
+
+    Arrays are ``[buffer_size // n_envs, n_envs, ...]`` as in SB3's ``ReplayBuffer``.
+    Before each :meth:`add`, the agent calls :meth:`stage_latents` with the step's ``mu_t``.
+
+    :param buffer_size: maximum number of stored steps (over all envs)
+    :param observation_space: observation space (channel-first for images)
+    :param action_space: action space (a ``Box``)
+    :param latent_dim: size of ``Z_t``
+    :param lags: the context lags, positive and strictly increasing
+    :param device: PyTorch device of the sampled tensors
+    :param n_envs: number of parallel environments
+    :param optimize_memory_usage: accepted for SB3 compatibility; observations are always stored once
+    :param handle_timeout_termination: accepted for SB3 compatibility; truncation is always told
+        apart from termination (truncated episodes bootstrap from their terminal observation)
+    """
+
+    observations: dict[str, np.ndarray]
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        latent_dim: int,
+        lags: Sequence[int],
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+    ) -> None:
+        super().__init__(buffer_size, observation_space, action_space, device, n_envs=n_envs)
+        if not isinstance(action_space, spaces.Box):
+            raise ValueError(f"AERRReplayBuffer needs a Box action space, got {action_space}")
+        self.lags = np.asarray(tuple(lags), dtype=np.int64)
+        if self.lags.size == 0 or np.any(self.lags < 1) or np.any(np.diff(self.lags) <= 0):
+            raise ValueError(f"lags must be positive and strictly increasing, got {tuple(lags)}")
+        self.buffer_size = max(buffer_size // n_envs, 1)
+        max_lag = int(self.lags[-1])
+        if self.buffer_size < max_lag + 2:
+            raise ValueError(
+                f"buffer_size={buffer_size} gives {self.buffer_size} rows for n_envs={n_envs}: too small for the "
+                f"longest lag {max_lag}; it needs at least {(max_lag + 2) * n_envs}"
+            )
+        self.latent_dim = latent_dim
+        rows, envs = self.buffer_size, n_envs
+        obs_parts = observation_space.spaces if isinstance(observation_space, spaces.Dict) else {"": observation_space}
+        self.observations = {
+            key: np.zeros((rows, envs, *part.shape), dtype=part.dtype)  # type: ignore[misc]
+            for key, part in obs_parts.items()
+        }
+        self.actions = np.zeros((rows, envs, self.action_dim), dtype=np.float32)
+        self.prev_actions = np.zeros((rows, envs, self.action_dim), dtype=np.float32)
+        self.rewards = np.zeros((rows, envs), dtype=np.float32)
+        self.terminated = np.zeros((rows, envs), dtype=bool)
+        self.episode_ends = np.zeros((rows, envs), dtype=bool)  # terminated or truncated at t
+        self.episode_steps = np.zeros((rows, envs), dtype=np.int32)  # t within its episode
+        self.episode_ids = np.full((rows, envs), -1, dtype=np.int64)
+        self.latents = np.zeros((rows, envs, latent_dim), dtype=np.float32)
+        self.latent_written_at = np.zeros((rows, envs), dtype=np.int64)  # row counter when mu_t was written
+        self.row_counter = np.full(rows, _UNWRITTEN, dtype=np.int64)  # global index of the add that wrote the row
+        # Terminal observations O_{T+1}, keyed by (row, env); dropped when the row is overwritten.
+        self.terminal_observations: dict[tuple[int, int], dict[str, np.ndarray]] = {}
+        self.n_adds = 0
+        self._env_episode_step = np.zeros(envs, dtype=np.int32)
+        self._env_prev_action = np.zeros((envs, self.action_dim), dtype=np.float32)
+        self._env_episode_id = np.arange(envs, dtype=np.int64)
+        self._next_episode_id: int = envs
+        self._staged_latents: np.ndarray | None = None
+
+    # --- writing ----------------------------------------------------------------------
+    def stage_latents(self, latents: np.ndarray) -> None:
+        """
+        Hand over ``mu_t`` of the step that the next :meth:`add` stores.
+
+        :param latents: ``[n_envs, latent_dim]``, finite
+        """
+        latents = np.asarray(latents, dtype=np.float32)
+        if latents.shape != (self.n_envs, self.latent_dim):
+            raise ValueError(f"latents must have shape {(self.n_envs, self.latent_dim)}, got {latents.shape}")
+        if not np.all(np.isfinite(latents)):
+            raise ValueError("latents to store are not finite")
+        self._staged_latents = latents
+
+    def add(
+        self,
+        obs: np.ndarray | dict[str, np.ndarray],
+        next_obs: np.ndarray | dict[str, np.ndarray],
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        """
+        Store one step of every env. ``next_obs`` is kept only where the episode ends (it is
+        then the terminal observation); elsewhere the next add stores it as ``O_{t+1}``.
+        """
+        if self._staged_latents is None:
+            raise RuntimeError("AERRReplayBuffer.add needs the step's latents: call stage_latents() first")
+        row, envs = self.pos, self.n_envs
+        done = np.asarray(done, dtype=bool).reshape(envs)
+        timeouts = np.array([info.get("TimeLimit.truncated", False) for info in infos], dtype=bool)
+        for env_idx in range(envs):  # overwriting a row drops the terminal observations it held
+            self.terminal_observations.pop((row, env_idx), None)
+        for key, part in self._split(obs).items():
+            self.observations[key][row] = np.asarray(part).reshape(self.observations[key].shape[1:])
+        self.actions[row] = np.asarray(action).reshape(envs, self.action_dim)
+        self.prev_actions[row] = self._env_prev_action
+        self.rewards[row] = np.asarray(reward).reshape(envs)
+        self.terminated[row] = done & ~timeouts
+        self.episode_ends[row] = done
+        self.episode_steps[row] = self._env_episode_step
+        self.episode_ids[row] = self._env_episode_id
+        self.latents[row] = self._staged_latents
+        self.latent_written_at[row] = self.n_adds
+        self.row_counter[row] = self.n_adds
+        next_parts = self._split(next_obs)
+        for env_idx in np.flatnonzero(done).tolist():
+            self.terminal_observations[(row, env_idx)] = {
+                key: np.array(part[env_idx]).reshape(self.observations[key].shape[2:])
+                for key, part in next_parts.items()
+            }
+        # per-env bookkeeping of the step that comes next
+        self._env_prev_action = self.actions[row].copy()
+        self._env_episode_step += 1
+        self._restart(done)
+        self._staged_latents = None
+        self.n_adds += 1
+        self.pos += 1
+        if self.pos == self.buffer_size:
+            self.full = True
+            self.pos = 0
+
+    def start_new_episodes(self) -> None:
+        """
+        Mark that every env starts a new episode at the next add (the algorithm reset the envs
+        without an episode end). The interrupted episode's last step has no successor and is
+        never sampled.
+        """
+        self._restart(np.ones(self.n_envs, dtype=bool))
+
+    def _restart(self, mask: np.ndarray) -> None:
+        n_new = int(mask.sum())
+        self._env_episode_step[mask] = 0
+        self._env_prev_action[mask] = 0.0
+        self._env_episode_id[mask] = self._next_episode_id + np.arange(n_new)
+        self._next_episode_id += n_new
+
+    def reset(self) -> None:
+        super().reset()
+        self.row_counter[:] = _UNWRITTEN
+        self.terminal_observations.clear()
+
+    # --- reading ----------------------------------------------------------------------
+    def _split(self, obs: np.ndarray | dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return dict(obs) if isinstance(obs, dict) else {"": obs}
+
+    def _join(self, parts: dict[str, np.ndarray]) -> np.ndarray | dict[str, np.ndarray]:
+        return parts.get("", parts)
+
+    def _has_successor(self, rows: np.ndarray, envs: np.ndarray) -> np.ndarray:
+        """Whether ``O_{t+1}`` is stored: an episode end, or the same episode's next step in the next row."""
+        next_rows = (rows + 1) % self.buffer_size
+        follows = (self.row_counter[next_rows] == self.row_counter[rows] + 1) & (
+            self.episode_ids[next_rows, envs] == self.episode_ids[rows, envs]
+        )
+        return self.episode_ends[rows, envs] | follows
+
+    def valid_count(self) -> int:
+        """Number of stored steps that can be sampled (their successor is known)."""
+        rows, envs = np.meshgrid(np.arange(self.size()), np.arange(self.n_envs), indexing="ij")
+        return int(self._has_successor(rows.ravel(), envs.ravel()).sum())
+
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> AERRReplayBufferSamples:  # type: ignore[override]
+        """
+        Sample ``batch_size`` single steps uniformly among those whose successor is stored.
+
+        :param batch_size: number of steps
+        :param env: a ``VecNormalize`` to normalise observations and rewards with, if any
+        """
+        n_rows = self.size()
+        if n_rows == 0:
+            raise RuntimeError("the AERR replay buffer is empty")
+        rows = np.random.randint(0, n_rows, size=batch_size)
+        envs = np.random.randint(0, self.n_envs, size=batch_size)
+        for _ in range(100):  # reject the few steps whose successor is not stored yet
+            bad = ~self._has_successor(rows, envs)
+            if not bad.any():
+                break
+            rows[bad] = np.random.randint(0, n_rows, size=int(bad.sum()))
+            envs[bad] = np.random.randint(0, self.n_envs, size=int(bad.sum()))
+        else:
+            raise RuntimeError("could not sample steps with a known successor from the AERR replay buffer")
+        return self.get_steps(rows, envs, env)
+
+    def context(
+        self, rows: np.ndarray, envs: np.ndarray, step_offset: int = 0
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """
+        Stored context ``Z_{s-k}`` of the steps ``s = t + step_offset`` for each lag ``k``.
+
+        :param rows: rows of ``t`` ``[B]``
+        :param envs: env columns ``[B]``
+        :param step_offset: 0 for ``C_t``, 1 for ``C_{t+1}``
+        :return: latents ``[B, L, D]`` (zeros where absent), mask ``[B, L]`` (stored) and known
+            ``[B, L]`` (stored, or before the episode start where the target is ``z_init``)
+        """
+        offsets = step_offset - self.lags  # [L]: row offsets of s - k relative to t
+        lag_rows = (rows[:, None] + offsets[None, :]) % self.buffer_size  # [B, L]
+        in_episode = (self.episode_steps[rows, envs][:, None] + step_offset) >= self.lags[None, :]  # [B, L]
+        present = in_episode & (self.row_counter[lag_rows] == self.row_counter[rows][:, None] + offsets[None, :])
+        latents = self.latents[lag_rows, envs[:, None]] * present[..., None]  # [B, L, D]
+        known = present | ~in_episode
+        return latents, present, known
+
+    def observations_at(self, rows: np.ndarray, envs: np.ndarray) -> np.ndarray | dict[str, np.ndarray]:
+        """Stored ``O_t`` of the given steps."""
+        return self._join({key: array[rows, envs] for key, array in self.observations.items()})
+
+    def next_observations_at(self, rows: np.ndarray, envs: np.ndarray) -> np.ndarray | dict[str, np.ndarray]:
+        """``O_{t+1}`` of the given steps: the next row, or the terminal observation at an episode end."""
+        next_rows = (rows + 1) % self.buffer_size
+        parts = {key: array[next_rows, envs] for key, array in self.observations.items()}
+        for i in np.flatnonzero(self.episode_ends[rows, envs]):
+            terminal = self.terminal_observations[(int(rows[i]), int(envs[i]))]
+            for key in parts:
+                parts[key][i] = terminal[key]
+        return self._join(parts)
+
+    def get_steps(self, rows: np.ndarray, envs: np.ndarray, env: VecNormalize | None = None) -> AERRReplayBufferSamples:
+        """The samples of given steps (rows and env columns), each with a known successor."""
+        rows, envs = np.asarray(rows, dtype=np.int64), np.asarray(envs, dtype=np.int64)
+        if not np.all(self._has_successor(rows, envs)):
+            raise ValueError("some requested steps have no stored successor")
+        context, mask, known = self.context(rows, envs, 0)
+        next_context, next_mask, _ = self.context(rows, envs, 1)
+        obs = self._normalize_obs(self.observations_at(rows, envs), env)
+        next_obs = self._normalize_obs(self.next_observations_at(rows, envs), env)
+        firsts = (self.episode_steps[rows, envs] == 0).astype(np.float32)
+        ages = (self.n_adds - 1 - self.latent_written_at[rows, envs]).astype(np.float32)
+        rewards = self._normalize_reward(self.rewards[rows, envs].reshape(-1, 1), env)
+        return AERRReplayBufferSamples(
+            observations=self._obs_to_torch(obs),
+            prev_actions=self.to_torch(self.prev_actions[rows, envs]),
+            firsts=self.to_torch(firsts.reshape(-1, 1)),
+            context=self.to_torch(context),
+            context_mask=self.to_torch(mask.astype(np.float32)),
+            context_known=self.to_torch(known.astype(np.float32)),
+            latents=self.to_torch(self.latents[rows, envs]),
+            actions=self.to_torch(self.actions[rows, envs]),
+            rewards=self.to_torch(np.asarray(rewards, dtype=np.float32)),
+            dones=self.to_torch(self.terminated[rows, envs].astype(np.float32).reshape(-1, 1)),
+            next_observations=self._obs_to_torch(next_obs),
+            next_context=self.to_torch(next_context),
+            next_context_mask=self.to_torch(next_mask.astype(np.float32)),
+            latent_ages=self.to_torch(ages),
+            positions=rows,
+            env_indices=envs,
+            next_in_buffer=~self.episode_ends[rows, envs],
+        )
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> AERRReplayBufferSamples:  # type: ignore[override]
+        envs = np.random.randint(0, self.n_envs, size=len(batch_inds))
+        return self.get_steps(batch_inds, envs, env)
+
+    def _obs_to_torch(self, obs: np.ndarray | dict[str, np.ndarray]) -> TensorObs:
+        if isinstance(obs, dict):
+            return {key: self.to_torch(value) for key, value in obs.items()}
+        return self.to_torch(obs)
+
+    # --- refresh ----------------------------------------------------------------------
+    def update_latents(self, samples: AERRReplayBufferSamples, latents: np.ndarray, next_latents: np.ndarray) -> None:
+        """
+        Write the recomputed ``mu_t`` back at ``t``, and ``mu_{t+1}`` at ``t + 1`` where that
+        step is stored (not after an episode end).
+
+        :param samples: the batch the latents were computed for
+        :param latents: ``mu_t`` ``[B, D]``, finite
+        :param next_latents: ``mu_{t+1}`` ``[B, D]``, finite
+        """
+        latents = np.asarray(latents, dtype=np.float32)
+        next_latents = np.asarray(next_latents, dtype=np.float32)
+        shape = (len(samples.positions), self.latent_dim)
+        if latents.shape != shape or next_latents.shape != shape:
+            raise ValueError(f"latents must have shape {shape}, got {latents.shape} and {next_latents.shape}")
+        if not (np.all(np.isfinite(latents)) and np.all(np.isfinite(next_latents))):
+            raise ValueError("refusing to write non-finite latents into the replay buffer")
+        rows, envs = samples.positions, samples.env_indices
+        now = self.n_adds - 1
+        self.latents[rows, envs] = latents
+        self.latent_written_at[rows, envs] = now
+        has_next = samples.next_in_buffer
+        next_rows = (rows[has_next] + 1) % self.buffer_size
+        self.latents[next_rows, envs[has_next]] = next_latents[has_next]
+        self.latent_written_at[next_rows, envs[has_next]] = now
+
+    def mean_latent_age(self) -> float:
+        """Mean number of env steps since each stored latent was written, over the whole buffer."""
+        n_rows = self.size()
+        if n_rows == 0:
+            return 0.0
+        return float((self.n_adds - 1 - self.latent_written_at[:n_rows]).mean())
+
+    def nbytes_per_step(self) -> float:
+        """Bytes the buffer holds per stored step (all arrays, terminal observations included)."""
+        arrays = [*self.observations.values(), self.actions, self.prev_actions, self.rewards, self.terminated]
+        arrays += [self.episode_ends, self.episode_steps, self.episode_ids, self.latents, self.latent_written_at]
+        total = sum(a.nbytes for a in arrays) + self.row_counter.nbytes
+        total += sum(part.nbytes for obs in self.terminal_observations.values() for part in obs.values())
+        return total / (self.buffer_size * self.n_envs)

@@ -1,0 +1,104 @@
+"""
+Pure loss functions of AERR-SAC. Each returns its named terms so that every one can be logged.
+
+AERR's loss for one time step (paper, equation 3, with the conditional priors of section 4):
+reconstruction of ``O_t``, ``A_{t-1}``, ``first_t`` and each context latent ``Z_{t-k}``, plus
+``beta_p * KL(q(Z_t | X_t, C_t) || p)`` for each enabled prior ``p``.
+"""
+
+from collections.abc import Mapping, Sequence
+
+import torch as th
+import torch.nn.functional as F
+
+from sb3_aerr.common.type_aliases import AERRForward, DiagGaussian
+
+
+def gaussian_kl(q: DiagGaussian, p: DiagGaussian | None = None) -> th.Tensor:
+    """
+    ``KL(q || p)`` between diagonal Gaussians, summed over the latent dimensions.
+
+    :param q: the posterior
+    :param p: the prior; ``None`` is the standard normal ``N(0, I)``
+    :return: ``[B]``
+    """
+    if p is None:
+        # KL(N(m, s^2) || N(0, 1)) = 0.5 * (s^2 + m^2 - 1) - log s
+        return (0.5 * ((2 * q.log_std).exp() + q.mean.pow(2) - 1.0) - q.log_std).sum(-1)
+    var_ratio = (2 * (q.log_std - p.log_std)).exp()
+    mean_term = ((q.mean - p.mean) / p.log_std.exp()).pow(2)
+    return (0.5 * (var_ratio + mean_term - 1.0) - (q.log_std - p.log_std)).sum(-1)
+
+
+def aerr_loss(
+    forward: AERRForward,
+    prev_actions: th.Tensor,
+    firsts: th.Tensor,
+    context: th.Tensor,
+    context_known: th.Tensor,
+    lags: Sequence[int],
+    betas: Mapping[str, float],
+    obs_weight: float = 1.0,
+    action_weight: float = 1.0,
+    first_weight: float = 1.0,
+    lag_weight: float = 1.0,
+) -> dict[str, th.Tensor]:
+    """
+    The AERR loss of a batch of single time steps, as named terms (each a scalar mean over the batch).
+
+    Reconstruction terms are Gaussian negative log-likelihoods up to a constant (half the summed
+    squared error) for observations, actions and latents, and the binary cross-entropy for
+    ``first_t``. A lag whose target is unknown (overwritten in the replay buffer) is left out;
+    a lag before the episode start has the target ``z_init = 0``.
+
+    :param forward: the output of :meth:`AERRModel.forward`
+    :param prev_actions: ``A_{t-1}`` ``[B, A]``
+    :param firsts: ``first_t`` ``[B, 1]``
+    :param context: stored ``Z_{t-k}``, zeros where absent ``[B, L, D]``
+    :param context_known: 1 where the lag target is known ``[B, L]``
+    :param lags: the lags, for the term names
+    :param betas: KL weight of each enabled prior, by name (``unconditional`` is ``N(0, I)``)
+    :param obs_weight: weight of the observation term
+    :param action_weight: weight of the previous-action term
+    :param first_weight: weight of the first-step term
+    :param lag_weight: weight of each lag term
+    :return: ``loss`` (the total), ``recon_obs``, ``recon_action``, ``recon_first``, ``recon_lag_<k>``
+        for each lag, ``recon_lags`` (their sum) and ``kl_<prior>`` for each prior
+    """
+    decoded = forward.decoded
+    batch = prev_actions.shape[0]
+    terms: dict[str, th.Tensor] = {}
+    recon_obs = th.zeros((), device=prev_actions.device)
+    for key, target in forward.observations.items():
+        recon_obs = (
+            recon_obs + 0.5 * (decoded.observations[key] - target.float()).pow(2).reshape(batch, -1).sum(1).mean()
+        )
+    terms["recon_obs"] = recon_obs
+    terms["recon_action"] = 0.5 * (decoded.prev_actions - prev_actions).pow(2).sum(1).mean()
+    terms["recon_first"] = F.binary_cross_entropy_with_logits(decoded.first_logits, firsts.view(batch, 1))
+    lag_errors = 0.5 * (decoded.lags - context).pow(2).sum(-1) * context_known  # [B, L]
+    for i, lag in enumerate(lags):
+        terms[f"recon_lag_{lag}"] = lag_errors[:, i].mean()
+    terms["recon_lags"] = lag_errors.sum(1).mean()
+    total = (
+        obs_weight * terms["recon_obs"]
+        + action_weight * terms["recon_action"]
+        + first_weight * terms["recon_first"]
+        + lag_weight * terms["recon_lags"]
+    )
+    for name, beta in betas.items():
+        prior = None if name == "unconditional" else forward.priors[name]
+        terms[f"kl_{name}"] = gaussian_kl(forward.posterior, prior).mean()
+        total = total + beta * terms[f"kl_{name}"]
+    terms["loss"] = total
+    return terms
+
+
+def sac_critic_loss(current_q_values: Sequence[th.Tensor], target_q_values: th.Tensor) -> th.Tensor:
+    """SAC's critic loss: half the summed MSE of each Q-network against the (detached) TD target."""
+    return 0.5 * sum(F.mse_loss(q, target_q_values) for q in current_q_values)  # type: ignore[return-value]
+
+
+def sac_actor_loss(log_prob: th.Tensor, min_q_pi: th.Tensor, ent_coef: th.Tensor) -> th.Tensor:
+    """SAC's actor loss ``E[alpha * log pi(a|z) - min_i Q_i(z, a)]``."""
+    return (ent_coef * log_prob - min_q_pi).mean()

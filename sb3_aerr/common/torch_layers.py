@@ -1,0 +1,358 @@
+"""
+Networks of AERR (Auto-Encoding Recurrent Representations).
+
+Each module models one distribution and says which in a comment. Notation: ``X_t = (O_t,
+A_{t-1}, first_t)``, lags ``K``, context ``C_t = (Z_{t-k} for k in K)``. All Gaussians are
+diagonal.
+"""
+
+from collections.abc import Sequence
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.preprocessing import get_flattened_obs_dim, is_image_space, preprocess_obs
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
+from torch import nn
+
+from sb3_aerr.common.type_aliases import AERRDecoded, AERRForward, DiagGaussian, TensorObs
+
+DEFAULT_LAGS: tuple[int, ...] = (1, 2, 4, 8, 16, 32)
+PRIOR_NAMES: tuple[str, ...] = ("unconditional", "forward", "associative")
+LOG_STD_MIN, LOG_STD_MAX = -10.0, 2.0
+# Key of the single observation part of a non-Dict observation space.
+OBS_KEY = "obs"
+# (kernel, stride, padding) of the four conv layers of the default image trunk. The first two
+# downsample early (cheap on CPU, DESIGN section 5); the padded 3x3 layers keep small images
+# (36 px, SB3's floor) valid.
+CONV_SPEC: tuple[tuple[int, int, int], ...] = ((8, 4, 0), (4, 2, 0), (3, 1, 1), (3, 1, 1))
+
+
+def validate_aerr_config(
+    latent_dim: int, lags: Sequence[int], priors: Sequence[str]
+) -> tuple[tuple[int, ...], tuple[str, ...]]:
+    """
+    Check the three fixed AERR settings and return lags and priors as tuples.
+
+    :param latent_dim: size of ``Z_t``, at least 1
+    :param lags: positive, strictly increasing, starting at 1 (the decoder must predict ``Z_{t-1}``)
+    :param priors: a subset of ``PRIOR_NAMES``, no repeats
+    :raises ValueError: naming the bad setting
+    """
+    if isinstance(latent_dim, bool) or not isinstance(latent_dim, int) or latent_dim < 1:
+        raise ValueError(f"latent_dim must be an integer >= 1, got {latent_dim!r}")
+    if isinstance(lags, (str, bytes)) or not isinstance(lags, Sequence) or len(lags) == 0:
+        raise ValueError(f"lags must be a non-empty sequence of integers, got {lags!r}")
+    lags = tuple(lags)
+    if not all(isinstance(k, int) and not isinstance(k, bool) for k in lags):
+        raise ValueError(f"lags must be integers, got {lags!r}")
+    if any(k < 1 for k in lags):
+        raise ValueError(f"lags must be positive, got {lags!r}")
+    if any(b <= a for a, b in zip(lags, lags[1:], strict=False)):
+        raise ValueError(f"lags must be strictly increasing, got {lags!r}")
+    if lags[0] != 1:
+        raise ValueError(f"lags must start at 1 (the decoder reconstructs Z_(t-1), paper section 3), got {lags!r}")
+    if isinstance(priors, str):
+        priors = (priors,)
+    priors = tuple(priors)
+    unknown = [p for p in priors if p not in PRIOR_NAMES]
+    if unknown:
+        raise ValueError(f"unknown prior name(s) {unknown}: choose from {PRIOR_NAMES}")
+    if len(set(priors)) != len(priors):
+        raise ValueError(f"priors has repeats: {priors}")
+    return lags, priors
+
+
+def conv_output_size(size: int, kernel: int, stride: int, padding: int) -> int:
+    """Output side of a conv layer."""
+    return (size + 2 * padding - kernel) // stride + 1
+
+
+class AERRCnnExtractor(BaseFeaturesExtractor):
+    """
+    Observation trunk of the AERR encoder for images (paper, section 5): four conv layers with
+    ReLU, then a fully connected layer.
+
+    :param observation_space: a channel-first image ``Box``
+    :param features_dim: size of the output features
+    :param channels: filters of the four conv layers
+    :param normalized_image: whether the image is already in [0, 1] (SB3 convention)
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Box,
+        features_dim: int = 512,
+        channels: Sequence[int] = (32, 64, 64, 64),
+        normalized_image: bool = False,
+    ) -> None:
+        if not is_image_space(observation_space, check_channels=False, normalized_image=normalized_image):
+            raise ValueError(f"AERRCnnExtractor needs a channel-first image Box, got {observation_space}")
+        if len(channels) != len(CONV_SPEC):
+            raise ValueError(f"channels must have {len(CONV_SPEC)} entries, got {channels!r}")
+        super().__init__(observation_space, features_dim)
+        n_input_channels, height, width = observation_space.shape
+        layers: list[nn.Module] = []
+        in_channels = n_input_channels
+        for out_channels, (kernel, stride, padding) in zip(channels, CONV_SPEC, strict=False):
+            layers += [nn.Conv2d(in_channels, out_channels, kernel, stride, padding), nn.ReLU()]
+            height = conv_output_size(height, kernel, stride, padding)
+            width = conv_output_size(width, kernel, stride, padding)
+            in_channels = out_channels
+        if height < 1 or width < 1:
+            raise ValueError(
+                f"image {observation_space.shape} is too small for AERRCnnExtractor (at least 36 px a side)"
+            )
+        self.cnn = nn.Sequential(*layers, nn.Flatten())
+        self.linear = nn.Sequential(nn.Linear(in_channels * height * width, features_dim), nn.ReLU())
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        return self.linear(self.cnn(observations))
+
+
+class ImageDecoder(nn.Module):
+    """
+    Mean of ``p(O_t | Z_t)`` for an image part: a fully connected layer and transposed convs
+    that mirror :class:`AERRCnnExtractor`, ending exactly at the image size.
+
+    :param input_dim: size of the decoder torso output
+    :param image_shape: channel-first ``(C, H, W)``
+    :param channels: filters, as in the trunk (reversed here)
+    :param bounded: squash the mean into [0, 1] (images normalised by SB3's preprocessing)
+    """
+
+    def __init__(
+        self,
+        input_dim: int,
+        image_shape: tuple[int, ...],
+        channels: Sequence[int] = (32, 64, 64, 64),
+        bounded: bool = True,
+    ) -> None:
+        super().__init__()
+        n_channels, height, width = image_shape
+        sizes = [(height, width)]
+        for kernel, stride, padding in CONV_SPEC:
+            h, w = sizes[-1]
+            sizes.append((conv_output_size(h, kernel, stride, padding), conv_output_size(w, kernel, stride, padding)))
+        self.start_shape = (channels[-1], *sizes[-1])
+        self.linear = nn.Sequential(nn.Linear(input_dim, channels[-1] * sizes[-1][0] * sizes[-1][1]), nn.ReLU())
+        layers: list[nn.Module] = []
+        out_channels_list = [n_channels, *channels[:-1]]
+        for i in reversed(range(len(CONV_SPEC))):
+            kernel, stride, padding = CONV_SPEC[i]
+            (h_in, w_in), (h_out, w_out) = sizes[i + 1], sizes[i]
+            # output_padding recovers the rows a strided conv dropped: [B, c, h_in, w_in] -> [B, c', h_out, w_out]
+            pad_h = h_out - ((h_in - 1) * stride - 2 * padding + kernel)
+            pad_w = w_out - ((w_in - 1) * stride - 2 * padding + kernel)
+            layers.append(
+                nn.ConvTranspose2d(
+                    channels[i], out_channels_list[i], kernel, stride, padding, output_padding=(pad_h, pad_w)
+                )
+            )
+            if i > 0:
+                layers.append(nn.ReLU())
+        if bounded:
+            layers.append(nn.Sigmoid())
+        self.deconv = nn.Sequential(*layers)
+        self.image_shape = tuple(image_shape)
+
+    def forward(self, hidden: th.Tensor) -> th.Tensor:
+        x = self.linear(hidden).view(-1, *self.start_shape)  # [B, c, h, w]
+        out = self.deconv(x)  # [B, C, H, W]
+        assert out.shape[1:] == self.image_shape, (out.shape, self.image_shape)
+        return out
+
+
+class GaussianHead(nn.Module):
+    """
+    An MLP that outputs a diagonal Gaussian over ``Z`` (used for the posterior and the priors).
+
+    :param input_dim: input size
+    :param net_arch: hidden layer sizes
+    :param latent_dim: size of ``Z``
+    :param activation_fn: activation between hidden layers
+    """
+
+    def __init__(
+        self, input_dim: int, net_arch: Sequence[int], latent_dim: int, activation_fn: type[nn.Module] = nn.ReLU
+    ) -> None:
+        super().__init__()
+        self.net = nn.Sequential(*create_mlp(input_dim, 2 * latent_dim, list(net_arch), activation_fn))
+        self.latent_dim = latent_dim
+
+    def forward(self, inputs: th.Tensor) -> DiagGaussian:
+        mean, log_std = self.net(inputs).split(self.latent_dim, dim=-1)  # [B, D] each
+        return DiagGaussian(mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX))
+
+
+def observation_parts(observation_space: spaces.Space) -> dict[str, spaces.Space]:
+    """The parts of an observation space that the decoder reconstructs, by key."""
+    if isinstance(observation_space, spaces.Dict):
+        return dict(observation_space.spaces)
+    return {OBS_KEY: observation_space}
+
+
+class AERRModel(nn.Module):
+    """
+    The recurrent conditional VAE of AERR: an observation trunk, the posterior, the decoder and
+    the learned priors. See :class:`~sb3_aerr.sac.policies.AERRPolicy` for the parameters.
+
+    :param observation_space: the (channel-first) observation space
+    :param action_space: a continuous ``Box``
+    :param features_extractor: the observation trunk, any SB3 features extractor
+    :param latent_dim: size of ``Z_t``
+    :param lags: the lags ``K`` of the context
+    :param priors: enabled priors, a subset of ``PRIOR_NAMES``
+    :param encoder_net_arch: hidden layers of the posterior MLP
+    :param decoder_net_arch: hidden layers of the decoder torso
+    :param prior_net_arch: hidden layers of the learned priors
+    :param forward_uses_action: the forward prior models ``p(Z_t | Z_{t-1}, A_{t-1})`` (True) or
+        the paper's ``p(Z_t | Z_{t-1})`` (False)
+    :param normalize_images: divide images by 255 (SB3 convention)
+    :param image_channels: filters of the image decoder's transposed convs
+    :param activation_fn: activation of the MLPs
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        features_extractor: BaseFeaturesExtractor,
+        latent_dim: int,
+        lags: Sequence[int],
+        priors: Sequence[str],
+        encoder_net_arch: Sequence[int] = (512,),
+        decoder_net_arch: Sequence[int] = (512,),
+        prior_net_arch: Sequence[int] = (512,),
+        forward_uses_action: bool = True,
+        normalize_images: bool = True,
+        image_channels: Sequence[int] = (32, 64, 64, 64),
+        activation_fn: type[nn.Module] = nn.ReLU,
+    ) -> None:
+        super().__init__()
+        lags, priors = validate_aerr_config(latent_dim, lags, priors)
+        self.observation_space = observation_space
+        self.latent_dim = latent_dim
+        self.lags = lags
+        self.priors = priors
+        self.forward_uses_action = forward_uses_action
+        self.normalize_images = normalize_images
+        self.action_dim = int(action_space.shape[0])
+        n_lags = len(lags)
+        # Observation trunk: features of O_t, shared by the posterior and the associative prior.
+        self.trunk = features_extractor
+        features_dim = features_extractor.features_dim
+        # q(Z_t | O_t, A_{t-1}, first_t, Z_{t-k} for k in K)
+        posterior_in = features_dim + self.action_dim + 1 + n_lags * latent_dim + n_lags
+        self.posterior = GaussianHead(posterior_in, encoder_net_arch, latent_dim, activation_fn)
+        # p(X_t, C_t | Z_t): a torso, then one head per part
+        self.decoder_torso = nn.Sequential(*create_mlp(latent_dim, -1, list(decoder_net_arch), activation_fn, True))
+        hidden = decoder_net_arch[-1] if decoder_net_arch else latent_dim
+        observation_heads: dict[str, nn.Module] = {}
+        for key, part in observation_parts(observation_space).items():
+            if is_image_space(part, check_channels=False, normalized_image=not normalize_images):
+                assert isinstance(part, spaces.Box)
+                observation_heads[key] = ImageDecoder(hidden, part.shape, image_channels, bounded=normalize_images)
+            else:  # a vector (or one-hot) part, flattened
+                observation_heads[key] = nn.Linear(hidden, get_flattened_obs_dim(part))
+        self.observation_heads = nn.ModuleDict(observation_heads)  # p(O_t | Z_t)
+        self.action_head = nn.Linear(hidden, self.action_dim)  # p(A_{t-1} | Z_t)
+        self.first_head = nn.Linear(hidden, 1)  # p(first_t | Z_t), Bernoulli logit
+        self.lag_head = nn.Linear(hidden, n_lags * latent_dim)  # p(Z_{t-k} | Z_t), one slice per lag
+        # Learned priors (the unconditional one, N(0, I), has no parameters)
+        if "forward" in priors:
+            # p(Z_t | Z_{t-1}, A_{t-1}) or, without the action, the paper's p(Z_t | Z_{t-1})
+            forward_in = latent_dim + 1 + (self.action_dim if forward_uses_action else 0)
+            self.forward_prior_net = GaussianHead(forward_in, prior_net_arch, latent_dim, activation_fn)
+        if "associative" in priors:
+            # p(Z_t | O_t)
+            self.associative_prior_net = GaussianHead(features_dim, prior_net_arch, latent_dim, activation_fn)
+
+    # --- observations -----------------------------------------------------------------
+    def preprocess(self, observations: TensorObs) -> dict[str, th.Tensor]:
+        """SB3's preprocessing (images to [0, 1], one-hot), split into the decoder's parts."""
+        processed = preprocess_obs(observations, self.observation_space, normalize_images=self.normalize_images)
+        if isinstance(processed, dict):
+            return processed
+        return {OBS_KEY: processed}
+
+    def extract_features(self, parts: dict[str, th.Tensor]) -> th.Tensor:
+        """Trunk features of the preprocessed observation parts ``[B, F]``."""
+        trunk_input = parts if isinstance(self.observation_space, spaces.Dict) else parts[OBS_KEY]
+        return self.trunk(trunk_input)
+
+    # --- the distributions ------------------------------------------------------------
+    def posterior_from_features(
+        self,
+        features: th.Tensor,
+        prev_actions: th.Tensor,
+        firsts: th.Tensor,
+        context: th.Tensor,
+        context_mask: th.Tensor,
+    ) -> DiagGaussian:
+        """``q(Z_t | X_t, C_t)``; absent context latents are zeroed (``z_init``) and flagged."""
+        batch = features.shape[0]
+        assert context.shape == (batch, len(self.lags), self.latent_dim), context.shape
+        assert context_mask.shape == (batch, len(self.lags)), context_mask.shape
+        masked = (context * context_mask.unsqueeze(-1)).flatten(1)  # [B, L * D]
+        inputs = th.cat([features, prev_actions, firsts.view(batch, 1), masked, context_mask], dim=1)
+        return self.posterior(inputs)
+
+    def encode(
+        self,
+        observations: TensorObs,
+        prev_actions: th.Tensor,
+        firsts: th.Tensor,
+        context: th.Tensor,
+        context_mask: th.Tensor,
+    ) -> DiagGaussian:
+        """``q(Z_t | X_t, C_t)`` from raw observations."""
+        features = self.extract_features(self.preprocess(observations))
+        return self.posterior_from_features(features, prev_actions, firsts, context, context_mask)
+
+    def decode(self, latents: th.Tensor) -> AERRDecoded:
+        """Means (and the first-step logit) of ``p(X_t, C_t | Z_t)``."""
+        hidden = self.decoder_torso(latents)  # [B, H]
+        observations = {key: head(hidden) for key, head in self.observation_heads.items()}
+        lags = self.lag_head(hidden).view(-1, len(self.lags), self.latent_dim)  # [B, L, D]
+        return AERRDecoded(observations, self.action_head(hidden), self.first_head(hidden), lags)
+
+    def forward_prior(self, prev_latents: th.Tensor, prev_mask: th.Tensor, prev_actions: th.Tensor) -> DiagGaussian:
+        """``p(Z_t | Z_{t-1}, A_{t-1})`` (or ``p(Z_t | Z_{t-1})``); ``prev_mask`` is 0 at an episode start."""
+        if "forward" not in self.priors:
+            raise ValueError(f"this model has no forward prior (priors={self.priors}); enable 'forward' to imagine")
+        prev_mask = prev_mask.view(-1, 1)
+        inputs = [prev_latents * prev_mask, prev_mask]
+        if self.forward_uses_action:
+            inputs.append(prev_actions)
+        return self.forward_prior_net(th.cat(inputs, dim=1))
+
+    def associative_prior(self, features: th.Tensor) -> DiagGaussian:
+        """``p(Z_t | O_t)`` from trunk features."""
+        if "associative" not in self.priors:
+            raise ValueError(f"this model has no associative prior (priors={self.priors}); enable 'associative'")
+        return self.associative_prior_net(features)
+
+    def forward(
+        self,
+        observations: TensorObs,
+        prev_actions: th.Tensor,
+        firsts: th.Tensor,
+        context: th.Tensor,
+        context_mask: th.Tensor,
+    ) -> AERRForward:
+        """
+        One AERR step on a batch of single time steps: encode, sample ``Z_t`` by the
+        reparameterisation trick, decode, and evaluate the learned priors.
+        The context is data: it must not require grad (no backpropagation through time).
+        """
+        assert not context.requires_grad, "the context C_t is replay data; it must not carry a graph"
+        parts = self.preprocess(observations)
+        features = self.extract_features(parts)
+        posterior = self.posterior_from_features(features, prev_actions, firsts, context, context_mask)
+        latents = posterior.mean + posterior.log_std.exp() * th.randn_like(posterior.mean)  # Z_t ~ q
+        priors: dict[str, DiagGaussian] = {}
+        if "forward" in self.priors:
+            priors["forward"] = self.forward_prior(context[:, 0], context_mask[:, 0], prev_actions)
+        if "associative" in self.priors:
+            priors["associative"] = self.associative_prior(features)
+        return AERRForward(parts, features, posterior, latents, self.decode(latents), priors)

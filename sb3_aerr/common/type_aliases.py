@@ -1,0 +1,77 @@
+"""Common data structures of AERR: replay samples, acting memory and network outputs."""
+
+from typing import NamedTuple
+
+import numpy as np
+import torch as th
+
+# Observations as the torch side sees them: a tensor, or a dict of tensors for ``spaces.Dict``.
+TensorObs = th.Tensor | dict[str, th.Tensor]
+
+
+class DiagGaussian(NamedTuple):
+    """Parameters of a diagonal Gaussian ``N(mean, exp(log_std)^2)``, each ``[batch, latent_dim]``."""
+
+    mean: th.Tensor
+    log_std: th.Tensor
+
+
+class AERRReplayBufferSamples(NamedTuple):
+    """
+    One batch of single time steps ``t`` from :class:`~sb3_aerr.common.buffers.AERRReplayBuffer`.
+
+    ``L`` is the number of lags, ``D`` the latent size, ``A`` the action size, ``B`` the batch size.
+    Context tensors are replay data: they never require grad, so no update backpropagates
+    through time.
+    """
+
+    observations: TensorObs  # O_t                        [B, *obs_shape]
+    prev_actions: th.Tensor  # A_{t-1}, zeros at a start  [B, A]
+    firsts: th.Tensor  # first_t as 0/1                   [B, 1]
+    context: th.Tensor  # C_t = Z_{t-k} (zeros if absent) [B, L, D]
+    context_mask: th.Tensor  # 1 where Z_{t-k} is stored  [B, L]
+    context_known: th.Tensor  # 1 where the target of lag k is known: stored, or z_init before the start [B, L]
+    latents: th.Tensor  # the stored mu_t (before refresh) [B, D]
+    actions: th.Tensor  # A_t                             [B, A]
+    rewards: th.Tensor  # R_t                             [B, 1]
+    dones: th.Tensor  # terminated (not truncated)        [B, 1]
+    next_observations: TensorObs  # O_{t+1}, the terminal observation at an episode end
+    next_context: th.Tensor  # C_{t+1} from stored latents; lag 1 is the stored mu_t [B, L, D]
+    next_context_mask: th.Tensor  # [B, L]
+    latent_ages: th.Tensor  # env steps since mu_t was last written [B]
+    positions: np.ndarray  # buffer rows of t             [B]
+    env_indices: np.ndarray  # env columns of t           [B]
+    next_in_buffer: np.ndarray  # True where t+1 is a stored step (t is no episode end) [B]
+
+
+class AERRMemory(NamedTuple):
+    """
+    Recurrent acting state of an AERR agent, one row per environment.
+
+    It is what ``predict(obs, state, episode_start)`` takes and returns, in the form of
+    sb3-contrib's RecurrentPPO, so that ``evaluate_policy`` and ``EvalCallback`` carry it.
+    """
+
+    latents: np.ndarray  # Z_{t-1}, Z_{t-2}, ..., Z_{t-H}: index j holds Z_{t-1-j}  [n_envs, H, D]
+    prev_actions: np.ndarray  # A_{t-1}, scaled to [-1, 1]; zeros at a start       [n_envs, A]
+    episode_steps: np.ndarray  # t, the step of the next observation in its episode [n_envs]
+
+
+class AERRDecoded(NamedTuple):
+    """Outputs of the decoder ``p(X_t, C_t | Z_t)``."""
+
+    observations: dict[str, th.Tensor]  # mean of each observation part (preprocessed scale)
+    prev_actions: th.Tensor  # mean of A_{t-1}  [B, A]
+    first_logits: th.Tensor  # logit of first_t [B, 1]
+    lags: th.Tensor  # mean of Z_{t-k} for each lag k [B, L, D]
+
+
+class AERRForward(NamedTuple):
+    """Everything one AERR step computes for the loss."""
+
+    observations: dict[str, th.Tensor]  # the preprocessed O_t, split in parts: the reconstruction targets
+    features: th.Tensor  # trunk features of O_t [B, F]
+    posterior: DiagGaussian  # q(Z_t | X_t, C_t)
+    latents: th.Tensor  # Z_t ~ q, reparameterised [B, D]
+    decoded: AERRDecoded  # p(X_t, C_t | Z_t)
+    priors: dict[str, DiagGaussian]  # each enabled learned prior; "unconditional" is N(0, I) and absent here

@@ -1,0 +1,321 @@
+"""Policies of AERR-SAC: SAC's actor and critic on the latent of a recurrent conditional VAE."""
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.preprocessing import is_image_space
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, FlattenExtractor
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from stable_baselines3.sac.policies import SACPolicy
+from torch import nn
+
+from sb3_aerr.common.torch_layers import DEFAULT_LAGS, PRIOR_NAMES, AERRCnnExtractor, AERRModel, validate_aerr_config
+from sb3_aerr.common.type_aliases import AERRMemory
+
+
+def _check_weight(name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return float(value)
+
+
+def resolve_betas(beta: float | Mapping[str, float], priors: Sequence[str]) -> dict[str, float]:
+    """KL weight of each enabled prior, from one number or a dict by prior name."""
+    if isinstance(beta, Mapping):
+        unknown = set(beta) - set(priors)
+        if unknown:
+            raise ValueError(f"beta names priors that are not enabled: {sorted(unknown)} (priors={tuple(priors)})")
+        return {name: _check_weight(f"beta[{name!r}]", beta.get(name, 1.0)) for name in priors}
+    value = _check_weight("beta", beta)
+    return dict.fromkeys(priors, value)
+
+
+class AERRPolicy(SACPolicy):
+    """
+    Policy of AERR-SAC (the paper "Auto-Encoding Recurrent Representations"). A recurrent
+    conditional VAE (:class:`~sb3_aerr.common.torch_layers.AERRModel`) compresses the history
+    into the latent ``Z_t``; SAC's actor and critic are MLPs on its mean ``mu_t``. The VAE is
+    trained one time step at a time on replayed context latents, never by backpropagation
+    through time.
+
+    Acting is recurrent: :meth:`predict` takes and returns an :class:`~sb3_aerr.common.type_aliases.AERRMemory`
+    state in the form of sb3-contrib's RecurrentPPO, so ``evaluate_policy`` and ``EvalCallback`` work.
+
+    :param observation_space: Observation space (channel-first for images)
+    :param action_space: Action space, a ``Box``
+    :param lr_schedule: Learning rate schedule (could be constant)
+    :param net_arch: Hidden layers of SAC's actor and critic on the latent (SB3 format)
+    :param activation_fn: Activation of the actor and critic
+    :param use_sde: Whether to use State Dependent Exploration
+    :param log_std_init: Initial value of the actor's log standard deviation
+    :param use_expln: Use ``expln()`` instead of ``exp()`` with gSDE
+    :param clip_mean: Clip the actor's mean output when using gSDE
+    :param features_extractor_class: The observation trunk of the encoder. ``None`` chooses
+        :class:`~sb3_aerr.common.torch_layers.AERRCnnExtractor` for images, ``FlattenExtractor``
+        for vectors and ``CombinedExtractor`` for Dict spaces; any SB3 extractor works
+    :param features_extractor_kwargs: Keyword arguments of the trunk
+    :param normalize_images: Divide images by 255
+    :param optimizer_class: Optimizer of all networks
+    :param optimizer_kwargs: Extra keyword arguments of the optimizer, learning rate excluded
+    :param n_critics: Number of critic networks
+    :param share_features_extractor: Must stay False: actor and critic read the latent directly
+    :param latent_dim: Size of ``Z_t`` (paper: 512)
+    :param lags: Lags ``K`` of the context ``C_t = (Z_{t-k})``, positive, strictly increasing and
+        starting at 1 (paper: 1, 2, 4, ..., 32)
+    :param priors: Enabled priors, any of ``"unconditional"`` (``N(0, I)``), ``"forward"``
+        (``p(Z_t | Z_{t-1}, A_{t-1})``) and ``"associative"`` (``p(Z_t | O_t)``); all three is the
+        paper's combined system
+    :param beta: KL weight of each prior: one number, or a dict by prior name
+    :param obs_loss_weight: Weight of the observation reconstruction term
+    :param action_loss_weight: Weight of the previous-action reconstruction term
+    :param first_loss_weight: Weight of the first-step reconstruction term
+    :param lag_loss_weight: Weight of each context-latent reconstruction term
+    :param forward_uses_action: The forward prior conditions on ``A_{t-1}`` (needed to imagine
+        under another policy); False gives the paper's ``p(Z_t | Z_{t-1})``
+    :param critic_trains_encoder: Let the critic's loss reach the encoder (SAC-AE / DrQ
+        convention); by default SAC leaves the representation task-independent. The actor's
+        gradient never reaches it
+    :param encoder_net_arch: Hidden layers of the posterior MLP
+    :param decoder_net_arch: Hidden layers of the decoder torso
+    :param prior_net_arch: Hidden layers of the learned priors
+    :param image_channels: Filters of the image decoder's transposed convs
+    :param aerr_learning_rate: Learning rate of the VAE; ``None`` follows ``lr_schedule``
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        use_sde: bool = False,
+        log_std_init: float = -3,
+        use_expln: bool = False,
+        clip_mean: float = 2.0,
+        features_extractor_class: type[BaseFeaturesExtractor] | None = None,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+        n_critics: int = 2,
+        share_features_extractor: bool = False,
+        latent_dim: int = 512,
+        lags: Sequence[int] = DEFAULT_LAGS,
+        priors: Sequence[str] = PRIOR_NAMES,
+        beta: float | Mapping[str, float] = 0.01,
+        obs_loss_weight: float = 1.0,
+        action_loss_weight: float = 1.0,
+        first_loss_weight: float = 1.0,
+        lag_loss_weight: float = 1.0,
+        forward_uses_action: bool = True,
+        critic_trains_encoder: bool = False,
+        encoder_net_arch: Sequence[int] = (512,),
+        decoder_net_arch: Sequence[int] = (512,),
+        prior_net_arch: Sequence[int] = (512,),
+        image_channels: Sequence[int] = (32, 64, 64, 64),
+        aerr_learning_rate: float | None = None,
+    ) -> None:
+        if not isinstance(action_space, spaces.Box):
+            raise ValueError(f"AERRPolicy needs a continuous Box action space, got {action_space}")
+        lags, priors = validate_aerr_config(latent_dim, lags, priors)
+        if share_features_extractor:
+            raise ValueError("AERRPolicy: share_features_extractor does not apply, actor and critic read the latent")
+        self.betas = resolve_betas(beta, priors)
+        self.loss_weights = {
+            name: _check_weight(name, value)
+            for name, value in (
+                ("obs_loss_weight", obs_loss_weight),
+                ("action_loss_weight", action_loss_weight),
+                ("first_loss_weight", first_loss_weight),
+                ("lag_loss_weight", lag_loss_weight),
+            )
+        }
+        if aerr_learning_rate is not None and not (aerr_learning_rate > 0 and math.isfinite(aerr_learning_rate)):
+            raise ValueError(f"aerr_learning_rate must be a positive number or None, got {aerr_learning_rate!r}")
+        self.latent_space = spaces.Box(-np.inf, np.inf, (latent_dim,), np.float32)
+        # SAC's actor and critic are built on the latent space.
+        super().__init__(
+            self.latent_space,
+            action_space,
+            lr_schedule,
+            net_arch=net_arch,
+            activation_fn=activation_fn,
+            use_sde=use_sde,
+            log_std_init=log_std_init,
+            use_expln=use_expln,
+            clip_mean=clip_mean,
+            features_extractor_class=FlattenExtractor,
+            features_extractor_kwargs=None,
+            normalize_images=normalize_images,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            n_critics=n_critics,
+            share_features_extractor=False,
+        )
+        # From here on, observation_space is the environment's (BasePolicy.obs_to_tensor needs it).
+        self.observation_space = observation_space
+        if features_extractor_class is None:
+            if is_image_space(observation_space, check_channels=False, normalized_image=not normalize_images):
+                features_extractor_class = AERRCnnExtractor
+            elif isinstance(observation_space, spaces.Dict):
+                features_extractor_class = CombinedExtractor
+            else:
+                features_extractor_class = FlattenExtractor
+        trunk_kwargs = dict(features_extractor_kwargs or {})
+        if features_extractor_class is AERRCnnExtractor:
+            trunk_kwargs.setdefault("normalized_image", not normalize_images)
+        self.trunk_class = features_extractor_class
+        self.trunk_kwargs = trunk_kwargs
+        self.aerr_kwargs: dict[str, Any] = dict(
+            latent_dim=latent_dim,
+            lags=lags,
+            priors=priors,
+            beta=dict(self.betas),
+            **self.loss_weights,
+            forward_uses_action=forward_uses_action,
+            critic_trains_encoder=critic_trains_encoder,
+            encoder_net_arch=tuple(encoder_net_arch),
+            decoder_net_arch=tuple(decoder_net_arch),
+            prior_net_arch=tuple(prior_net_arch),
+            image_channels=tuple(image_channels),
+            aerr_learning_rate=aerr_learning_rate,
+        )
+        self.latent_dim = latent_dim
+        self.lags = lags
+        self.priors = priors
+        self.critic_trains_encoder = critic_trains_encoder
+        self.aerr_learning_rate = aerr_learning_rate
+        self.aerr = AERRModel(
+            observation_space,
+            action_space,
+            features_extractor_class(observation_space, **trunk_kwargs),
+            latent_dim=latent_dim,
+            lags=lags,
+            priors=priors,
+            encoder_net_arch=encoder_net_arch,
+            decoder_net_arch=decoder_net_arch,
+            prior_net_arch=prior_net_arch,
+            forward_uses_action=forward_uses_action,
+            normalize_images=normalize_images,
+            image_channels=image_channels,
+        )
+        lr = aerr_learning_rate if aerr_learning_rate is not None else lr_schedule(1)
+        self.aerr_optimizer = self.optimizer_class(self.aerr.parameters(), lr=lr, **self.optimizer_kwargs)  # type: ignore[call-arg]
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            observation_space=self.observation_space,
+            features_extractor_class=self.trunk_class,
+            features_extractor_kwargs=self.trunk_kwargs,
+            **self.aerr_kwargs,
+        )
+        data.pop("share_features_extractor", None)
+        return data
+
+    def set_training_mode(self, mode: bool) -> None:
+        super().set_training_mode(mode)
+        self.aerr.train(mode)
+
+    # --- recurrent acting -------------------------------------------------------------
+    @property
+    def history_length(self) -> int:
+        """Number of past latents the acting memory keeps: the longest lag."""
+        return int(self.lags[-1])
+
+    def initial_memory(self, n_envs: int) -> AERRMemory:
+        """The memory before the first step of an episode, for ``n_envs`` environments."""
+        action_dim = int(np.prod(self.action_space.shape))  # type: ignore[arg-type]
+        return AERRMemory(
+            latents=np.zeros((n_envs, self.history_length, self.latent_dim), dtype=np.float32),
+            prev_actions=np.zeros((n_envs, action_dim), dtype=np.float32),
+            episode_steps=np.zeros(n_envs, dtype=np.int64),
+        )
+
+    def reset_memory(self, memory: AERRMemory, episode_start: np.ndarray) -> AERRMemory:
+        """Reset the rows of envs whose next observation starts an episode."""
+        episode_start = np.asarray(episode_start, dtype=bool).reshape(-1)
+        if not episode_start.any():
+            return memory
+        latents, prev_actions, steps = memory.latents.copy(), memory.prev_actions.copy(), memory.episode_steps.copy()
+        latents[episode_start] = 0.0
+        prev_actions[episode_start] = 0.0
+        steps[episode_start] = 0
+        return AERRMemory(latents, prev_actions, steps)
+
+    def encode_step(self, observation: PyTorchObs, memory: AERRMemory) -> th.Tensor:
+        """
+        ``mu_t``, the mean of ``q(Z_t | O_t, A_{t-1}, first_t, C_t)``, from the acting memory.
+
+        :param observation: a batch of raw observations as tensors, one per env
+        :param memory: the memory of those envs
+        :return: ``[n_envs, latent_dim]``
+        """
+        lag_index = np.asarray(self.lags) - 1
+        context = th.as_tensor(memory.latents[:, lag_index], device=self.device)  # [n, L, D]
+        mask = th.as_tensor(memory.episode_steps[:, None] >= np.asarray(self.lags)[None], device=self.device).float()
+        prev_actions = th.as_tensor(memory.prev_actions, device=self.device)
+        firsts = th.as_tensor(memory.episode_steps == 0, device=self.device).float().view(-1, 1)
+        return self.aerr.encode(observation, prev_actions, firsts, context, mask).mean
+
+    def advance_memory(self, memory: AERRMemory, latents: np.ndarray, scaled_actions: np.ndarray) -> AERRMemory:
+        """The memory after acting: ``mu_t`` pushed onto the history, ``A_t`` (scaled) as the previous action."""
+        latents = np.asarray(latents, dtype=np.float32)
+        history = np.concatenate([latents[:, None], memory.latents[:, :-1]], axis=1)  # [n, H, D]
+        actions = np.asarray(scaled_actions, dtype=np.float32).reshape(memory.prev_actions.shape)
+        return AERRMemory(history, actions, memory.episode_steps + 1)
+
+    def _check_memory(self, memory: AERRMemory, n_envs: int) -> AERRMemory:
+        if not isinstance(memory, tuple) or len(memory) != 3:
+            raise ValueError("state must be the AERRMemory that a previous predict() call returned, or None")
+        memory = AERRMemory(*memory)
+        expected = (n_envs, self.history_length, self.latent_dim)
+        if memory.latents.shape != expected:
+            raise ValueError(
+                f"state latents have shape {memory.latents.shape}, expected {expected} for {n_envs} env(s)"
+            )
+        return memory
+
+    def predict(  # type: ignore[override]
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, AERRMemory]:
+        """
+        Act with memory, in the form of sb3-contrib's RecurrentPPO.
+
+        :param observation: the observation(s)
+        :param state: the memory returned by the previous call; ``None`` starts new episodes
+        :param episode_start: flags of envs whose observation is the first of an episode
+        :param deterministic: use the mean action
+        :return: the action(s) and the new memory
+        """
+        self.set_training_mode(False)
+        if isinstance(observation, tuple) and len(observation) == 2 and isinstance(observation[1], dict):
+            raise ValueError("predict() got an (obs, info) tuple: pass the observation alone (VecEnv API)")
+        obs_tensor, vectorized = self.obs_to_tensor(observation)
+        n_envs = next(iter(obs_tensor.values())).shape[0] if isinstance(obs_tensor, dict) else obs_tensor.shape[0]
+        memory = self.initial_memory(n_envs) if state is None else self._check_memory(state, n_envs)  # type: ignore[arg-type]
+        if episode_start is not None:
+            memory = self.reset_memory(memory, episode_start)
+        with th.no_grad():
+            latents = self.encode_step(obs_tensor, memory)
+            scaled = self.actor(latents, deterministic=deterministic)
+        scaled_np = scaled.cpu().numpy().reshape((-1, *self.action_space.shape))  # type: ignore[misc]
+        memory = self.advance_memory(memory, latents.cpu().numpy(), scaled_np)
+        actions = self.unscale_action(scaled_np)
+        if not vectorized:
+            actions = actions.squeeze(axis=0)
+        return actions, memory
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        """Memoryless action: every observation is treated as the first of an episode."""
+        n_envs = next(iter(observation.values())).shape[0] if isinstance(observation, dict) else observation.shape[0]
+        return self.actor(self.encode_step(observation, self.initial_memory(n_envs)), deterministic)

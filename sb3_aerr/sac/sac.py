@@ -1,0 +1,270 @@
+"""SAC with an AERR memory: the agent acts on, and learns from, a latent that needs no BPTT."""
+
+from collections import defaultdict
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import SAC as SB3SAC
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_aerr.common.buffers import AERRReplayBuffer
+from sb3_aerr.common.losses import aerr_loss, sac_actor_loss, sac_critic_loss
+from sb3_aerr.common.torch_layers import DEFAULT_LAGS, validate_aerr_config
+from sb3_aerr.common.type_aliases import AERRMemory
+from sb3_aerr.sac.policies import AERRPolicy
+
+SelfSAC = TypeVar("SelfSAC", bound="SAC")
+
+
+class SAC(SB3SAC):
+    """
+    Soft Actor-Critic with Auto-Encoding Recurrent Representations (AERR).
+
+    With :class:`~sb3_aerr.sac.policies.AERRPolicy` (alias ``"AERRPolicy"``) the agent keeps a
+    recurrent memory per environment, stores the latent mean ``mu_t`` it acted on in an
+    :class:`~sb3_aerr.common.buffers.AERRReplayBuffer`, and each gradient step trains the
+    recurrent VAE on single time steps, refreshes the sampled latents in the buffer, and
+    trains SAC's actor and critic on the refreshed latents. With SB3's own policies it is
+    stock SAC. All constructor parameters are SB3's SAC's; AERR settings go in ``policy_kwargs``.
+
+    Papers: "Auto-Encoding Recurrent Representations" (AERR) and Haarnoja et al., 2018 (SAC,
+    https://arxiv.org/abs/1801.01290).
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {**SB3SAC.policy_aliases, "AERRPolicy": AERRPolicy}
+    policy: Any  # SACPolicy or AERRPolicy
+    replay_buffer: Any
+
+    @staticmethod
+    def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
+        if not isinstance(env.action_space, spaces.Box):
+            raise ValueError(f"SAC needs a continuous Box action space, got {env.action_space}")
+        return SB3SAC._wrap_env(env, verbose, monitor_wrapper)
+
+    @property
+    def uses_aerr(self) -> bool:
+        """Whether the policy is an AERR policy."""
+        return isinstance(self.policy_class, type) and issubclass(self.policy_class, AERRPolicy)
+
+    # --- set-up -----------------------------------------------------------------------
+    def _setup_model(self) -> None:
+        if self.uses_aerr:
+            kwargs = self.policy_kwargs
+            lags, _ = validate_aerr_config(
+                kwargs.get("latent_dim", 512), kwargs.get("lags", DEFAULT_LAGS), kwargs.get("priors", ())
+            )
+            if self.replay_buffer_class is None:
+                self.replay_buffer_class = AERRReplayBuffer  # type: ignore[assignment]
+            if not issubclass(self.replay_buffer_class, AERRReplayBuffer):  # type: ignore[arg-type]
+                raise ValueError(
+                    f"AERRPolicy needs an AERRReplayBuffer, got replay_buffer_class={self.replay_buffer_class}"
+                )
+            if self.n_steps != 1:
+                raise ValueError(f"AERR-SAC does not support n-step returns, got n_steps={self.n_steps}")
+            buffer_kwargs = {"latent_dim": kwargs.get("latent_dim", 512), "lags": lags}
+            for key, value in buffer_kwargs.items():
+                given = self.replay_buffer_kwargs.get(key, value)
+                if tuple(np.atleast_1d(given)) != tuple(np.atleast_1d(value)):
+                    raise ValueError(f"replay_buffer_kwargs[{key!r}]={given!r} differs from the policy's {value!r}")
+            self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, **buffer_kwargs}
+        super()._setup_model()
+        self._rollout_memory: AERRMemory | None = None
+
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ) -> tuple[int, BaseCallback]:
+        envs_reset = reset_num_timesteps or self._last_obs is None
+        result = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        if self.uses_aerr and (envs_reset or self._rollout_memory is None):
+            # The envs restart their episodes: so do the acting memory and the buffer's bookkeeping.
+            self._rollout_memory = self.policy.initial_memory(self.n_envs)
+            self.replay_buffer.start_new_episodes()
+        return result
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_rollout_memory"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts, variables = super()._get_torch_save_params()
+        if self.uses_aerr:
+            state_dicts = [*state_dicts, "policy.aerr_optimizer"]
+        return state_dicts, variables
+
+    # --- acting with memory -----------------------------------------------------------
+    def _sample_action(
+        self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        if not self.uses_aerr:
+            return super()._sample_action(learning_starts, action_noise, n_envs)
+        assert self._last_obs is not None and self._rollout_memory is not None
+        # The encoder runs during warm-up too, so the stored latents are valid from the first step.
+        obs_tensor, _ = self.policy.obs_to_tensor(self._last_obs)
+        with th.no_grad():
+            latents = self.policy.encode_step(obs_tensor, self._rollout_memory)  # mu_t [n_envs, D]
+            if self.num_timesteps < learning_starts and not (self.use_sde and self.use_sde_at_warmup):
+                scaled_action = self.policy.scale_action(np.array([self.action_space.sample() for _ in range(n_envs)]))
+            else:
+                scaled_action = self.actor(latents, deterministic=False).cpu().numpy()
+        if action_noise is not None:
+            scaled_action = np.clip(scaled_action + action_noise(), -1, 1)
+        buffer_action = scaled_action.astype(np.float32)
+        latents_np = latents.cpu().numpy()
+        self.replay_buffer.stage_latents(latents_np)
+        self._rollout_memory = self.policy.advance_memory(self._rollout_memory, latents_np, buffer_action)
+        return self.policy.unscale_action(scaled_action), buffer_action
+
+    def _store_transition(
+        self,
+        replay_buffer: ReplayBuffer,
+        buffer_action: np.ndarray,
+        new_obs: np.ndarray | dict[str, np.ndarray],
+        reward: np.ndarray,
+        dones: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+        if self.uses_aerr and self._rollout_memory is not None:
+            self._rollout_memory = self.policy.reset_memory(self._rollout_memory, dones)
+
+    # --- learning ---------------------------------------------------------------------
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        if not self.uses_aerr:
+            return super().train(gradient_steps, batch_size)
+        policy: AERRPolicy = self.policy
+        aerr = policy.aerr
+        policy.set_training_mode(True)
+        optimizers = [self.actor.optimizer, self.critic.optimizer]
+        if self.ent_coef_optimizer is not None:
+            optimizers.append(self.ent_coef_optimizer)
+        if policy.aerr_learning_rate is None:
+            optimizers.append(policy.aerr_optimizer)
+        self._update_learning_rate(optimizers)
+        weights = policy.loss_weights
+        logs: dict[str, list[float]] = defaultdict(list)
+
+        for gradient_step in range(gradient_steps):
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+
+            # 1. Representation: one time step of the recurrent CVAE. C_t is replay data, not graph.
+            out = aerr(data.observations, data.prev_actions, data.firsts, data.context, data.context_mask)
+            terms = aerr_loss(
+                out,
+                data.prev_actions,
+                data.firsts,
+                data.context,
+                data.context_known,
+                policy.lags,
+                policy.betas,
+                obs_weight=weights["obs_loss_weight"],
+                action_weight=weights["action_loss_weight"],
+                first_weight=weights["first_loss_weight"],
+                lag_weight=weights["lag_loss_weight"],
+            )
+            latents = out.posterior.mean  # mu_t with the current encoder [B, D]
+
+            # 2. The next latent mu_{t+1} = q(O_{t+1}, A_t, C_{t+1}), whose lag 1 is the fresh mu_t.
+            with th.no_grad():
+                next_context = th.cat([latents.detach().unsqueeze(1), data.next_context[:, 1:]], dim=1)  # [B, L, D]
+                not_first = th.zeros_like(data.firsts)
+                next_latents = aerr.encode(
+                    data.next_observations, data.actions, not_first, next_context, data.next_context_mask
+                ).mean
+                stale = (data.latents - latents).norm(dim=1) / (latents.norm(dim=1) + 1e-8)
+
+            # 3. SAC on the latent. The actor never trains the encoder; the critic only if asked.
+            critic_latents = latents if policy.critic_trains_encoder else latents.detach()
+            actor_latents = latents.detach()
+            if self.use_sde:
+                self.actor.reset_noise()
+            actions_pi, log_prob = self.actor.action_log_prob(actor_latents)
+            log_prob = log_prob.reshape(-1, 1)
+            if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
+                ent_coef = th.exp(self.log_ent_coef.detach())
+                ent_coef_loss = -(self.log_ent_coef * (log_prob + float(self.target_entropy)).detach()).mean()
+                logs["train/ent_coef_loss"].append(ent_coef_loss.item())
+                self.ent_coef_optimizer.zero_grad()
+                ent_coef_loss.backward()
+                self.ent_coef_optimizer.step()
+            else:
+                ent_coef = self.ent_coef_tensor
+            with th.no_grad():
+                next_actions, next_log_prob = self.actor.action_log_prob(next_latents)
+                next_q = th.cat(self.critic_target(next_latents, next_actions), dim=1).min(dim=1, keepdim=True)[0]
+                next_q = next_q - ent_coef * next_log_prob.reshape(-1, 1)
+                target_q = data.rewards + (1 - data.dones) * self.gamma * next_q
+            critic_loss = sac_critic_loss(self.critic(critic_latents, data.actions), target_q)
+
+            self._check_finite({**{f"aerr/{k}": v for k, v in terms.items()}, "train/critic_loss": critic_loss})
+            policy.aerr_optimizer.zero_grad()
+            self.critic.optimizer.zero_grad()
+            (terms["loss"] + critic_loss).backward()
+            policy.aerr_optimizer.step()
+            self.critic.optimizer.step()
+
+            min_q_pi = th.cat(self.critic(actor_latents, actions_pi), dim=1).min(dim=1, keepdim=True)[0]
+            actor_loss = sac_actor_loss(log_prob, min_q_pi, ent_coef)
+            self._check_finite({"train/actor_loss": actor_loss})
+            self.actor.optimizer.zero_grad()
+            actor_loss.backward()
+            self.actor.optimizer.step()
+            if gradient_step % self.target_update_interval == 0:
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+                polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+
+            # 4. Refresh: the buffer gets the recomputed mu_t at t and mu_{t+1} at t + 1.
+            self.replay_buffer.update_latents(data, latents.detach().cpu().numpy(), next_latents.cpu().numpy())
+
+            for name, value in terms.items():
+                logs[f"aerr/{name}"].append(value.item())
+            logs["aerr/staleness"].append(stale.mean().item())
+            logs["aerr/latent_age"].append(data.latent_ages.mean().item())
+            logs["aerr/latent_norm"].append(latents.detach().norm(dim=1).mean().item())
+            logs["aerr/posterior_std"].append(out.posterior.log_std.detach().exp().mean().item())
+            logs["train/critic_loss"].append(critic_loss.item())
+            logs["train/actor_loss"].append(actor_loss.item())
+            logs["train/ent_coef"].append(ent_coef.item())
+
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        for key, values in logs.items():
+            self.logger.record(key, float(np.mean(values)))
+
+    @staticmethod
+    def _check_finite(terms: dict[str, th.Tensor]) -> None:
+        """Stop training, before any optimizer step or buffer write, on a non-finite loss term."""
+        for name, value in terms.items():
+            if not th.isfinite(value).all():
+                raise FloatingPointError(
+                    f"non-finite loss term {name}={value.item()}: training stopped, buffer untouched"
+                )
+
+    def learn(
+        self: SelfSAC,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "SAC",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfSAC:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
