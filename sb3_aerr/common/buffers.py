@@ -6,7 +6,7 @@ from typing import Any
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.buffers import BaseBuffer
+from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_aerr.common.type_aliases import AERRReplayBufferSamples, TensorObs
@@ -15,7 +15,7 @@ from sb3_aerr.common.type_aliases import AERRReplayBufferSamples, TensorObs
 _UNWRITTEN = np.iinfo(np.int64).min // 2
 
 
-class AERRReplayBuffer(BaseBuffer):
+class AERRReplayBuffer(ReplayBuffer):
     """
     Replay buffer for AERR-SAC, the paper's "fixed replay buffer" case (section 4).
 
@@ -31,7 +31,8 @@ class AERRReplayBuffer(BaseBuffer):
     detected with a global row counter, not position arithmetic, so it stays right after
     wraparound.
 
-    Arrays are ``[buffer_size // n_envs, n_envs, ...]`` as in SB3's ``ReplayBuffer``.
+    Arrays are ``[buffer_size // n_envs, n_envs, ...]`` as in SB3's ``ReplayBuffer``, which it
+    subclasses for SB3's type checks (``load_replay_buffer``) without allocating its arrays.
     Before each :meth:`add`, the agent calls :meth:`stage_latents` with the step's ``mu_t``.
 
     :param buffer_size: maximum number of stored steps (over all envs)
@@ -46,7 +47,7 @@ class AERRReplayBuffer(BaseBuffer):
         apart from termination (truncated episodes bootstrap from their terminal observation)
     """
 
-    observations: dict[str, np.ndarray]
+    observations: dict[str, np.ndarray]  # type: ignore[assignment]
 
     def __init__(
         self,
@@ -60,7 +61,8 @@ class AERRReplayBuffer(BaseBuffer):
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
     ) -> None:
-        super().__init__(buffer_size, observation_space, action_space, device, n_envs=n_envs)
+        # BaseBuffer's set-up only: ReplayBuffer's would allocate a second observation array.
+        BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs=n_envs)
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"AERRReplayBuffer needs a Box action space, got {action_space}")
         self.lags = np.asarray(tuple(lags), dtype=np.int64)
@@ -74,6 +76,8 @@ class AERRReplayBuffer(BaseBuffer):
                 f"longest lag {max_lag}; it needs at least {(max_lag + 2) * n_envs}"
             )
         self.latent_dim = latent_dim
+        self.optimize_memory_usage = False  # observations are always stored once
+        self.handle_timeout_termination = True
         rows, envs = self.buffer_size, n_envs
         obs_parts = observation_space.spaces if isinstance(observation_space, spaces.Dict) else {"": observation_space}
         self.observations = {

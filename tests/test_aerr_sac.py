@@ -1,0 +1,170 @@
+"""AERR-SAC end to end: smoke runs, prior combinations, n_envs=2, save/load, evaluation, bad input."""
+
+import itertools
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
+from synthetic_envs import BitMemoryEnv
+
+import envs  # noqa: F401  (registers RoombaDock-v0)
+from sb3_aerr import SAC, AERRPolicy, AERRReplayBuffer
+from sb3_aerr.common.torch_layers import PRIOR_NAMES
+
+TINY = dict(
+    latent_dim=8,
+    lags=(1, 2, 4),
+    encoder_net_arch=[16],
+    decoder_net_arch=[16],
+    prior_net_arch=[16],
+    net_arch=[16],
+    image_channels=(4, 4, 4, 4),
+)
+TINY_CNN = dict(TINY, features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4, 4)))
+SMALL_DOCK = dict(image_size=36)
+
+
+def tiny_model(env, policy_kwargs=None, **kwargs) -> SAC:
+    defaults = dict(learning_starts=50, batch_size=16, buffer_size=1000, seed=0, device="cpu")
+    return SAC(AERRPolicy, env, policy_kwargs={**TINY, **(policy_kwargs or {})}, **{**defaults, **kwargs})
+
+
+PRIOR_SETS = [c for n in range(4) for c in itertools.combinations(PRIOR_NAMES, n)]
+
+
+@pytest.mark.parametrize("priors", PRIOR_SETS, ids=lambda p: "+".join(p) or "none")
+def test_prior_combinations_on_vector_env(priors):
+    model = tiny_model(BitMemoryEnv(episode_length=10), dict(priors=priors))
+    model.learn(120)
+    logged = model.logger.name_to_value
+    for prior in priors:
+        assert np.isfinite(logged[f"aerr/kl_{prior}"])
+    assert not any(k.startswith("aerr/kl_") and k[8:] not in priors for k in logged)
+
+
+@pytest.mark.parametrize("priors", [("unconditional",), ("forward",), ("associative",), PRIOR_NAMES])
+def test_learn_300_on_roomba_dock_two_envs(priors):
+    env = make_vec_env("RoombaDock-v0", n_envs=2, env_kwargs=SMALL_DOCK, seed=0)
+    model = tiny_model(env, dict(TINY_CNN, priors=priors), learning_starts=100, train_freq=3)
+    assert isinstance(model.replay_buffer, AERRReplayBuffer)
+    model.learn(300)
+    assert model.num_timesteps == 300
+    assert model.replay_buffer.n_adds == 150  # one row per step of the two envs
+    logged = model.logger.name_to_value
+    for key in ("aerr/loss", "aerr/recon_obs", "aerr/recon_lag_4", "aerr/staleness", "train/critic_loss"):
+        assert np.isfinite(logged[key]), key
+    env.close()
+
+
+def test_string_alias_and_stock_policies_still_work():
+    model = SAC("AERRPolicy", BitMemoryEnv(episode_length=10), policy_kwargs=TINY, learning_starts=20, buffer_size=500)
+    assert isinstance(model.policy, AERRPolicy)
+    stock = SAC("MlpPolicy", "Pendulum-v1", learning_starts=20, batch_size=16, policy_kwargs=dict(net_arch=[16]))
+    assert not isinstance(stock.replay_buffer, AERRReplayBuffer)
+    stock.learn(60)
+    assert "train/actor_loss" in stock.logger.name_to_value
+
+
+def test_save_load_same_deterministic_actions(tmp_path):
+    env = make_vec_env("RoombaDock-v0", n_envs=1, env_kwargs=SMALL_DOCK, seed=1)
+    model = tiny_model(env, TINY_CNN, learning_starts=40)
+    model.learn(100)
+    model.save(tmp_path / "aerr")
+    loaded = SAC.load(tmp_path / "aerr", device="cpu")
+    assert isinstance(loaded.policy, AERRPolicy)
+    for a, b in zip(
+        model.policy.aerr_optimizer.state_dict()["state"].values(),
+        loaded.policy.aerr_optimizer.state_dict()["state"].values(),
+    ):
+        th.testing.assert_close(a["exp_avg"], b["exp_avg"])
+    obs = env.reset()
+    state_a = state_b = None
+    starts = np.ones(1, dtype=bool)
+    for _ in range(20):  # the same observation sequence, memory carried by the state
+        action_a, state_a = model.predict(obs, state_a, starts, deterministic=True)
+        action_b, state_b = loaded.predict(obs, state_b, starts, deterministic=True)
+        np.testing.assert_allclose(action_a, action_b, atol=1e-6)
+        obs, _, dones, _ = env.step(action_a)
+        starts = dones
+    env.close()
+
+
+def test_replay_buffer_round_trip_keeps_latents(tmp_path):
+    model = tiny_model(BitMemoryEnv(episode_length=10), learning_starts=30)
+    model.learn(80)
+    model.save_replay_buffer(tmp_path / "buffer")
+    latents = model.replay_buffer.latents.copy()
+    model.load_replay_buffer(tmp_path / "buffer")
+    np.testing.assert_array_equal(model.replay_buffer.latents, latents)
+    assert model.replay_buffer.n_adds == 80
+    model.learn(40, reset_num_timesteps=False)  # continues after loading
+    assert model.replay_buffer.n_adds == 120
+
+
+def test_memory_state_is_carried_by_evaluate_policy():
+    env = make_vec_env(lambda: BitMemoryEnv(episode_length=10), n_envs=2, seed=0)
+    model = tiny_model(env)
+    calls = []
+    original = model.policy.predict
+
+    def spy(obs, state=None, episode_start=None, deterministic=False):
+        calls.append((state, episode_start.copy()))
+        return original(obs, state, episode_start, deterministic)
+
+    model.policy.predict = spy  # type: ignore[method-assign]
+    mean_reward, _ = evaluate_policy(model, env, n_eval_episodes=4)
+    assert np.isfinite(mean_reward)
+    assert calls[0][0] is None and calls[1][0] is not None  # the memory comes back in
+    steps = [state.episode_steps.copy() for state, _ in calls[1:3]]
+    np.testing.assert_array_equal(steps[0], [1, 1])
+    np.testing.assert_array_equal(steps[1], [2, 2])
+
+
+def test_predict_resets_memory_at_episode_start():
+    model = tiny_model(BitMemoryEnv())
+    obs = np.zeros((2, 3), dtype=np.float32)
+    _, state = model.predict(obs, None, np.ones(2, bool))
+    _, state = model.predict(obs, state, np.zeros(2, bool))
+    _, state = model.predict(obs, state, np.array([True, False]))
+    np.testing.assert_array_equal(state.episode_steps, [1, 3])
+    assert np.all(state.latents[0, 1:] == 0) and np.any(state.latents[1, 1:] != 0)
+    with pytest.raises(ValueError, match="expected"):
+        model.predict(np.zeros((3, 3), np.float32), state)
+
+
+@pytest.mark.parametrize(
+    "policy_kwargs, match",
+    [
+        (dict(lags=(1, 2, 2)), "strictly increasing"),
+        (dict(lags=(0, 1)), "positive"),
+        (dict(lags=(2, 4)), "start at 1"),
+        (dict(latent_dim=0), "latent_dim"),
+        (dict(priors=("unconditional", "lateral")), "unknown prior"),
+        (dict(beta=-1.0), "beta"),
+        (dict(obs_loss_weight=float("nan")), "obs_loss_weight"),
+    ],
+)
+def test_bad_policy_kwargs(policy_kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        tiny_model(BitMemoryEnv(), policy_kwargs)
+
+
+def test_bad_env_and_buffer():
+    with pytest.raises(ValueError, match="Box action space"):
+        SAC(AERRPolicy, gym.make("CartPole-v1"))
+    with pytest.raises(ValueError, match="too small for the longest lag"):
+        SAC(AERRPolicy, BitMemoryEnv(), buffer_size=20, policy_kwargs=dict(TINY, lags=(1, 8, 32)))
+
+
+def test_non_finite_loss_stops_before_buffer_write():
+    model = tiny_model(BitMemoryEnv(episode_length=10), learning_starts=30)
+    model.learn(60)
+    before = model.replay_buffer.latents.copy()
+    with th.no_grad():
+        model.policy.aerr.action_head.weight.fill_(float("nan"))
+    with pytest.raises(FloatingPointError, match="aerr/recon_action"):
+        model.train(gradient_steps=1, batch_size=8)
+    np.testing.assert_array_equal(model.replay_buffer.latents, before)

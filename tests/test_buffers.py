@@ -1,0 +1,156 @@
+"""AERRReplayBuffer against hand-computed numbers: lags, masks, wraparound, n_envs=2, episode ends."""
+
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+
+from sb3_aerr import AERRReplayBuffer
+
+OBS_SPACE = spaces.Box(-1000, 1000, (1,), np.float32)
+ACT_SPACE = spaces.Box(-10, 10, (1,), np.float32)
+
+
+def filled_buffer() -> AERRReplayBuffer:
+    """
+    5 rows, 2 envs, lags (1, 2), 7 adds (k = 0..6), so rows 0 and 1 were overwritten by k = 5, 6.
+    obs = 10k + e, latent = 100 + 10k + e, action = k + 0.1e, reward = k.
+    env 0 terminates at k = 2; env 1 is truncated (time limit) at k = 3. Terminal obs = -1 - e.
+    Rows now hold k = [5, 6, 2, 3, 4].
+    """
+    buffer = AERRReplayBuffer(10, OBS_SPACE, ACT_SPACE, latent_dim=1, lags=(1, 2), device="cpu", n_envs=2)
+    for k in range(7):
+        obs = np.array([[10 * k], [10 * k + 1]], dtype=np.float32)
+        done = np.array([k == 2, k == 3])
+        next_obs = np.array([[10 * (k + 1)], [10 * (k + 1) + 1]], dtype=np.float32)
+        next_obs[done] = np.array([[-1.0], [-2.0]], dtype=np.float32)[done]
+        infos = [{}, {"TimeLimit.truncated": k == 3}]
+        buffer.stage_latents(np.array([[100 + 10 * k], [101 + 10 * k]], dtype=np.float32))
+        buffer.add(obs, next_obs, np.array([[k], [k + 0.1]]), np.array([k, k]), done, infos)
+    return buffer
+
+
+def step(buffer: AERRReplayBuffer, row: int, env: int):
+    return buffer.get_steps(np.array([row]), np.array([env]))
+
+
+def test_layout_after_wraparound():
+    buffer = filled_buffer()
+    assert buffer.pos == 2 and buffer.full
+    np.testing.assert_array_equal(buffer.row_counter, [5, 6, 2, 3, 4])
+    np.testing.assert_array_equal(buffer.episode_steps[:, 0], [2, 3, 2, 0, 1])
+    np.testing.assert_array_equal(buffer.episode_steps[:, 1], [1, 2, 2, 3, 0])
+    # terminal observations of rows 0 and 1 were dropped with their rows; k = 2 and 3 keep theirs
+    assert set(buffer.terminal_observations) == {(2, 0), (3, 1)}
+
+
+def test_mid_episode_lag_before_start():
+    s = step(filled_buffer(), row=4, env=0)  # k = 4, second step of env 0's episode
+    assert s.observations.item() == 40 and s.next_observations.item() == 50
+    np.testing.assert_array_equal(s.context[0, :, 0].numpy(), [130, 0])  # lag 1 -> k = 3; lag 2 before start
+    np.testing.assert_array_equal(s.context_mask[0].numpy(), [1, 0])
+    np.testing.assert_array_equal(s.context_known[0].numpy(), [1, 1])  # before the start: target z_init
+    np.testing.assert_array_equal(s.next_context[0, :, 0].numpy(), [140, 130])
+    np.testing.assert_array_equal(s.next_context_mask[0].numpy(), [1, 1])
+    assert s.prev_actions.item() == pytest.approx(3.0) and s.actions.item() == pytest.approx(4.0)
+    assert s.firsts.item() == 0 and s.dones.item() == 0 and s.next_in_buffer[0]
+
+
+def test_termination_with_overwritten_lags():
+    s = step(filled_buffer(), row=2, env=0)  # k = 2, terminal step; k = 0, 1 were overwritten
+    assert s.next_observations.item() == -1  # the terminal observation
+    assert s.dones.item() == 1 and not s.next_in_buffer[0]
+    np.testing.assert_array_equal(s.context_mask[0].numpy(), [0, 0])
+    np.testing.assert_array_equal(s.context_known[0].numpy(), [0, 0])  # lost, not before the start
+    np.testing.assert_array_equal(s.context[0, :, 0].numpy(), [0, 0])
+    np.testing.assert_array_equal(s.next_context[0, :, 0].numpy(), [120, 0])
+    np.testing.assert_array_equal(s.next_context_mask[0].numpy(), [1, 0])
+
+
+def test_truncation_is_not_termination():
+    s = step(filled_buffer(), row=3, env=1)  # k = 3, env 1 truncated by the time limit
+    assert s.dones.item() == 0 and not s.next_in_buffer[0]
+    assert s.next_observations.item() == -2
+    np.testing.assert_array_equal(s.context[0, :, 0].numpy(), [121, 0])
+    np.testing.assert_array_equal(s.context_known[0].numpy(), [1, 0])  # lag 2 -> k = 1, overwritten
+
+
+def test_episode_start_after_done():
+    buffer = filled_buffer()
+    s = step(buffer, row=4, env=1)  # k = 4, first step after env 1's truncation
+    assert s.firsts.item() == 1 and s.prev_actions.item() == 0
+    np.testing.assert_array_equal(s.context_mask[0].numpy(), [0, 0])
+    np.testing.assert_array_equal(s.context_known[0].numpy(), [1, 1])
+    s = step(buffer, row=0, env=1)  # k = 5
+    assert s.prev_actions.item() == pytest.approx(4.1) and s.next_observations.item() == 61
+    np.testing.assert_array_equal(s.context[0, :, 0].numpy(), [141, 0])
+
+
+def test_latest_row_is_never_sampled():
+    buffer = filled_buffer()
+    with pytest.raises(ValueError, match="successor"):
+        step(buffer, row=1, env=0)  # k = 6: O_7 is not stored yet
+    np.random.seed(0)
+    samples = buffer.sample(500)
+    assert not np.any(samples.positions == 1)
+    # every sampled next observation is the true successor: obs + 10, or a terminal observation
+    obs, next_obs = samples.observations[:, 0].numpy(), samples.next_observations[:, 0].numpy()
+    assert np.all((next_obs == obs + 10) | (next_obs < 0))
+    assert buffer.valid_count() == 8
+
+
+def test_update_latents_writes_t_and_t_plus_one():
+    buffer = filled_buffer()
+    s = buffer.get_steps(np.array([4, 2]), np.array([0, 0]))  # k = 4 (mid-episode) and k = 2 (terminal)
+    buffer.update_latents(s, np.array([[7.0], [8.0]]), np.array([[9.0], [10.0]]))
+    assert buffer.latents[4, 0, 0] == 7 and buffer.latents[2, 0, 0] == 8
+    assert buffer.latents[0, 0, 0] == 9  # t + 1 of k = 4 is k = 5 in row 0
+    assert buffer.latents[3, 0, 0] == 130  # k = 2 ended its episode: k = 3 is another episode, untouched
+    assert buffer.latent_written_at[4, 0] == 6 and buffer.latent_written_at[3, 0] == 3
+    with pytest.raises(ValueError, match="non-finite"):
+        buffer.update_latents(s, np.array([[np.nan], [1.0]]), np.array([[1.0], [1.0]]))
+    assert buffer.latents[4, 0, 0] == 7  # nothing written
+
+
+def test_ages_and_staleness_inputs():
+    buffer = filled_buffer()
+    s = step(buffer, row=3, env=0)  # k = 3, written at add 3; the latest add is 6
+    assert s.latent_ages.item() == 3
+    assert s.latents.item() == 130
+    assert buffer.mean_latent_age() == pytest.approx(np.mean(6 - np.array([5, 6, 2, 3, 4])))
+
+
+def test_refuses_bad_configuration():
+    with pytest.raises(ValueError, match="too small for the longest lag 32"):
+        AERRReplayBuffer(33, OBS_SPACE, ACT_SPACE, latent_dim=4, lags=(1, 2, 4, 8, 16, 32))
+    with pytest.raises(ValueError, match="strictly increasing"):
+        AERRReplayBuffer(100, OBS_SPACE, ACT_SPACE, latent_dim=4, lags=(1, 4, 2))
+    buffer = AERRReplayBuffer(100, OBS_SPACE, ACT_SPACE, latent_dim=2, lags=(1,))
+    with pytest.raises(RuntimeError, match="stage_latents"):
+        buffer.add(np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{}])
+    with pytest.raises(ValueError, match="not finite"):
+        buffer.stage_latents(np.array([[np.inf, 0.0]]))
+    with pytest.raises(ValueError, match="shape"):
+        buffer.stage_latents(np.zeros((2, 2)))
+
+
+def test_images_stored_once_memory_per_step():
+    """An 84x84 image and a 512-d latent per step: at most 1.1 times their bytes (issue 3)."""
+    image = spaces.Box(0, 255, (1, 84, 84), np.uint8)
+    buffer = AERRReplayBuffer(2000, image, spaces.Box(-1, 1, (2,)), latent_dim=512, lags=(1, 2, 4, 8, 16, 32))
+    assert buffer.nbytes_per_step() <= 1.1 * (84 * 84 + 512 * 4)
+    assert not hasattr(buffer, "next_observations")
+
+
+def test_dict_observations():
+    space = spaces.Dict({"image": spaces.Box(0, 255, (1, 36, 36), np.uint8), "vec": spaces.Box(-1, 1, (3,))})
+    buffer = AERRReplayBuffer(20, space, ACT_SPACE, latent_dim=2, lags=(1, 2), n_envs=1)
+    for k in range(4):
+        obs = {"image": np.full((1, 1, 36, 36), k, np.uint8), "vec": np.full((1, 3), k, np.float32)}
+        nxt = {"image": np.full((1, 1, 36, 36), k + 1, np.uint8), "vec": np.full((1, 3), k + 1, np.float32)}
+        buffer.stage_latents(np.zeros((1, 2)))
+        buffer.add(obs, nxt, np.zeros((1, 1)), np.zeros(1), np.array([k == 3]), [{}])
+    s = buffer.get_steps(np.array([1, 3]), np.array([0, 0]))
+    assert isinstance(s.observations, dict) and s.observations["image"].dtype == th.uint8
+    np.testing.assert_array_equal(s.next_observations["vec"][:, 0].numpy(), [2, 4])
+    np.testing.assert_array_equal(s.next_observations["image"][:, 0, 0, 0].numpy(), [2, 4])
