@@ -78,6 +78,7 @@ def test_save_load_same_deterministic_actions(tmp_path):
     for a, b in zip(
         model.policy.aerr_optimizer.state_dict()["state"].values(),
         loaded.policy.aerr_optimizer.state_dict()["state"].values(),
+        strict=True,
     ):
         th.testing.assert_close(a["exp_avg"], b["exp_avg"])
     obs = env.reset()
