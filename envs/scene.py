@@ -350,7 +350,9 @@ class DockScene:
         )
         col = p.createCollisionShape(p.GEOM_CYLINDER, radius=ROBOT_RADIUS, height=ROBOT_HEIGHT, physicsClientId=cid)
         self.robot = int(p.createMultiBody(1.0, col, vis, (0.0, 0.0, ROBOT_Z), physicsClientId=cid))
-        p.changeDynamics(self.robot, -1, lateralFriction=0.1, physicsClientId=cid)
+        p.changeDynamics(
+            self.robot, -1, lateralFriction=0.1, linearDamping=0.0, angularDamping=0.0, physicsClientId=cid
+        )
         self.set_robot_pose(*layout.start_pose)
 
     # ------------------------------------------------------------------ robot
