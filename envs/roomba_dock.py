@@ -35,21 +35,23 @@ def potential(
     heading_error: float,
     heading_weight: float = 0.3,
     heading_radius: float = 1.0,
+    scale: float = 10.0,
 ) -> float:
     """Shaping potential ``phi(s)`` of a pose.
 
-    ``phi = -(d + heading_weight * max(0, 1 - d / heading_radius) * |e|)``, with ``d`` the distance to the
-    docked position (m) and ``e`` the heading error (rad): closer is better everywhere, and facing the dock
-    counts more the nearer the robot is.
+    ``phi = -scale * (d + heading_weight * max(0, 1 - d / heading_radius) * |e|)``, with ``d`` the distance
+    to the docked position (m) and ``e`` the heading error (rad): closer is better everywhere, and facing
+    the dock counts more the nearer the robot is.
 
     :param distance: distance from the robot centre to the docked position (m)
     :param heading_error: robot heading minus docked heading, wrapped to ``[-pi, pi)`` (rad)
-    :param heading_weight: weight of the heading error at the dock (potential units per radian)
+    :param heading_weight: metres of distance that a radian of heading error is worth at the dock
     :param heading_radius: distance beyond which the heading does not count (m)
+    :param scale: potential units per metre
     :return: the potential (at most 0, 0 when docked exactly)
     """
     near = max(0.0, 1.0 - distance / heading_radius)
-    return -(distance + heading_weight * near * abs(heading_error))
+    return -scale * (distance + heading_weight * near * abs(heading_error))
 
 
 def reward_terms(
@@ -59,9 +61,9 @@ def reward_terms(
     in_contact: bool,
     reward_mode: str = "shaped",
     gamma: float = 0.99,
-    step_cost: float = 0.01,
+    step_cost: float = 0.05,
     success_bonus: float = 10.0,
-    contact_cost: float = 0.02,
+    contact_cost: float = 0.1,
 ) -> dict[str, float]:
     """Named reward terms of one step; the reward is their sum.
 
@@ -138,10 +140,13 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
     **Rewards** (see :func:`reward_terms` and :func:`potential`; each step's terms are in
     ``info["reward_terms"]``), with ``d`` the distance to the docked position and ``e`` the heading error:
 
-    - ``reward_mode="sparse"``: ``r = -step_cost + success_bonus * [docked]`` (defaults 0.01 and 10);
+    - ``reward_mode="sparse"``: ``r = -step_cost + success_bonus * [docked]`` (defaults 0.05 and 10);
     - ``reward_mode="shaped"`` (default): sparse plus ``gamma * phi(s') - phi(s)`` (``phi(s') = 0`` on
-      docking) minus ``contact_cost`` (0.02) for a step that ends touching a wall or obstacle, where
-      ``phi(s) = -(d + heading_weight * max(0, 1 - d / heading_radius) * |e|)`` (defaults 0.3 and 1 m).
+      docking) minus ``contact_cost`` (0.1) for a step that ends touching a wall or obstacle, where
+      ``phi(s) = -potential_scale * (d + heading_weight * max(0, 1 - d / heading_radius) * |e|)``
+      (defaults 10 per metre, 0.3 m per radian and 1 m). Driving straight at the dock at full speed
+      earns about ``0.3 - (1 - gamma) * phi``; a reward of this size keeps SAC's entropy bonus from
+      drowning the shaping.
 
     **Dock guidance.** Like a real dock's contacts and beams, with ``dock_guidance=True`` (default) the dock
     pulls a robot in once it is within ``guidance_radius`` (0.2 m) of the docked position and within
@@ -188,8 +193,9 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
     :param step_cost: cost of each step
     :param success_bonus: bonus for docking
     :param contact_cost: cost of a step ending in contact with a wall or obstacle (shaped only)
-    :param heading_weight: weight of the heading error in the potential (per radian)
+    :param heading_weight: metres of distance a radian of heading error is worth in the potential at the dock
     :param heading_radius: distance within which the heading error counts in the potential (m)
+    :param potential_scale: potential units per metre
     :param camera_fov_deg: field of view of the front camera (degrees)
     :param render_size: side of each half of the ``rgb_array`` render (pixels)
     """
@@ -213,11 +219,12 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
         guidance_radius: float = 0.2,
         guidance_angle_deg: float = 45.0,
         gamma: float = 0.99,
-        step_cost: float = 0.01,
+        step_cost: float = 0.05,
         success_bonus: float = 10.0,
-        contact_cost: float = 0.02,
+        contact_cost: float = 0.1,
         heading_weight: float = 0.3,
         heading_radius: float = 1.0,
+        potential_scale: float = 10.0,
         camera_fov_deg: float = 75.0,
         render_size: int = 256,
     ) -> None:
@@ -261,6 +268,7 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
             ("success_bonus", success_bonus),
             ("contact_cost", contact_cost),
             ("heading_weight", heading_weight),
+            ("potential_scale", potential_scale),
         ):
             if value < 0:
                 raise ValueError(f"{name} must be non-negative, got {value!r}")
@@ -285,6 +293,7 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
         self.contact_cost = float(contact_cost)
         self.heading_weight = float(heading_weight)
         self.heading_radius = float(heading_radius)
+        self.potential_scale = float(potential_scale)
 
         self._state_low = np.array([-6.0, -6.0, -1.0, -1.0, 0.0, -1.0, -1.0] + [0.0] * STATE_RAYS, dtype=np.float32)
         self._state_high = np.array([6.0, 6.0, 1.0, 1.0, 8.0, 1.0, 1.0] + [1.0] * STATE_RAYS, dtype=np.float32)
@@ -354,7 +363,7 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
         return math.hypot(s.x - dx, s.y - dy), wrap_angle(s.yaw - dyaw)
 
     def _potential(self, distance: float, heading_error: float) -> float:
-        return potential(distance, heading_error, self.heading_weight, self.heading_radius)
+        return potential(distance, heading_error, self.heading_weight, self.heading_radius, self.potential_scale)
 
     # ------------------------------------------------------------------ gym API
     def _observation(self, distance: float, heading_error: float) -> np.ndarray:

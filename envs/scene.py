@@ -37,6 +37,9 @@ CORRIDOR_LENGTH = 1.3  # clear corridor in front of the dock, measured from the 
 CORRIDOR_HALF_WIDTH = 0.45
 DOCK_CORNER_MARGIN = 0.6  # dock centre at least this far from a corner
 
+CAMERA_HEIGHT = 0.08
+CAMERA_PITCH = math.atan(0.1)  # about 5.7 degrees up
+
 # Simulation: 6 substeps of 1/60 s make one 10 Hz control step.
 SUBSTEP = 1.0 / 60.0
 SUBSTEPS = 6
@@ -49,10 +52,12 @@ _ROBOT_RGBA = (0.25, 0.27, 0.3, 1.0)
 _BUMPER_RGBA = (0.9, 0.2, 0.15, 1.0)
 _LIGHT_DIRECTION = (0.3, 0.2, 1.0)
 # Mostly ambient light, so that a wall shows its own gray whichever way it faces.
+_AMBIENT = 0.75
+_DIFFUSE = 0.3
 _LIGHT = {
     "lightDirection": _LIGHT_DIRECTION,
-    "lightAmbientCoeff": 0.75,
-    "lightDiffuseCoeff": 0.3,
+    "lightAmbientCoeff": _AMBIENT,
+    "lightDiffuseCoeff": _DIFFUSE,
     "lightSpecularCoeff": 0.0,
 }
 
@@ -253,6 +258,7 @@ class DockScene:
         self._projection = p.computeProjectionMatrixFOV(camera_fov_deg, 1.0, 0.03, 12.0, physicsClientId=self.client)
         self.robot = -1
         self.dock = -1
+        self.floor = -1
         self.layout: RoomLayout | None = None
         self._blocking: set[int] = set()
         # Robot pose, kept in Python so that a step needs one query per substep.
@@ -260,6 +266,16 @@ class DockScene:
         self.y = 0.0
         self.yaw = 0.0
         self._luma = np.array([77, 150, 29], dtype=np.uint16)
+        # Floor below the horizon, white above it, for pixels where nothing is drawn. Row r's centre looks
+        # atan(ndc_r * tan(fov / 2)) above the optical axis, which is pitched up by CAMERA_PITCH.
+        ndc = 1.0 - (2.0 * np.arange(image_size) + 1.0) / image_size
+        elevation = np.arctan(ndc * math.tan(math.radians(camera_fov_deg) / 2)) + CAMERA_PITCH
+        light = np.asarray(_LIGHT_DIRECTION) / np.linalg.norm(_LIGHT_DIRECTION)
+        shade = _AMBIENT + _DIFFUSE * float(light[2])
+        floor_rgb = np.minimum(255.0, 255.0 * np.asarray(_FLOOR_RGBA[:3]) * shade)
+        floor_gray = int(floor_rgb @ (self._luma / 256.0))
+        rows = np.where(elevation < 0.0, floor_gray, 255).astype(np.uint8)
+        self._background = np.repeat(rows[:, None], image_size, axis=1)
 
     # ------------------------------------------------------------------ building
     def _box(
@@ -287,8 +303,10 @@ class DockScene:
         p.setTimeStep(SUBSTEP, physicsClientId=cid)
         self.layout = layout
         hw, hd, t = layout.width / 2, layout.depth / 2, WALL_THICKNESS
-        # Floor (visual only).
-        self._box((hw + t, hd + t, 0.005), (0.0, 0.0, -0.005), _FLOOR_RGBA, collide=False)
+        # Floor (visual only). The front camera does not draw it (TinyRenderer spends a third of a frame on
+        # its two large faces); its pixels are painted in afterwards, see render_camera_gray.
+        self.floor = self._box((hw + t, hd + t, 0.005), (0.0, 0.0, -0.005), _FLOOR_RGBA, collide=False)
+        p.changeVisualShape(self.floor, -1, rgbaColor=(0.0, 0.0, 0.0, 0.0), physicsClientId=cid)
         blocking = []
         # Walls at +x, -x, +y, -y; each spans the corners so that no gap shows.
         for i, (pos, half) in enumerate(
@@ -418,15 +436,19 @@ class DockScene:
     def camera_view_matrix(self) -> tuple[float, ...]:
         """View matrix of the front camera: at the front rim, 8 cm high, pitched up by about 6 degrees."""
         c, s = math.cos(self.yaw), math.sin(self.yaw)
-        ex, ey, ez = self.x + c * (ROBOT_RADIUS + 0.005), self.y + s * (ROBOT_RADIUS + 0.005), 0.08
+        ex, ey, ez = self.x + c * (ROBOT_RADIUS + 0.005), self.y + s * (ROBOT_RADIUS + 0.005), CAMERA_HEIGHT
+        up = math.tan(CAMERA_PITCH)
         return tuple(
-            p.computeViewMatrix((ex, ey, ez), (ex + c, ey + s, ez + 0.1), (0.0, 0.0, 1.0), physicsClientId=self.client)
+            p.computeViewMatrix((ex, ey, ez), (ex + c, ey + s, ez + up), (0.0, 0.0, 1.0), physicsClientId=self.client)
         )
 
     def render_camera_rgba(self) -> np.ndarray:
-        """Front camera, TinyRenderer without shadows: ``(S, S, 4)`` uint8 RGBA."""
+        """Front camera, TinyRenderer without shadows, floor not drawn: ``(S, S, 4)`` uint8 RGBA."""
+        return self._camera_image()[0]
+
+    def _camera_image(self) -> tuple[np.ndarray, np.ndarray]:
         s = self.image_size
-        _, _, rgba, _, _ = p.getCameraImage(
+        _, _, rgba, depth, _ = p.getCameraImage(
             s,
             s,
             self.camera_view_matrix(),
@@ -437,14 +459,24 @@ class DockScene:
             flags=p.ER_NO_SEGMENTATION_MASK,
             physicsClientId=self.client,
         )
-        return np.asarray(rgba, dtype=np.uint8).reshape(s, s, 4)
+        return np.asarray(rgba, dtype=np.uint8).reshape(s, s, 4), np.asarray(depth).reshape(s, s)
 
     def render_camera_gray(self) -> np.ndarray:
-        """Front camera as luminance: ``(S, S, 1)`` uint8."""
-        rgba = self.render_camera_rgba().astype(np.uint16)
+        """Front camera as luminance: ``(S, S, 1)`` uint8.
+
+        Pixels where nothing was drawn (depth at the far plane) show the floor below the horizon and the
+        renderer's white background above it: inside the closed room every ray below the horizon meets the
+        floor unless something else is in front of it, so this equals drawing the floor, for a third less.
+        """
+        rgba, depth = self._camera_image()
+        rgba16 = rgba.astype(np.uint16)
         luma = self._luma
-        gray = (rgba[:, :, 0] * luma[0] + rgba[:, :, 1] * luma[1] + rgba[:, :, 2] * luma[2]) >> 8
-        return gray.astype(np.uint8)[:, :, None]
+        gray = ((rgba16[:, :, 0] * luma[0] + rgba16[:, :, 1] * luma[1] + rgba16[:, :, 2] * luma[2]) >> 8).astype(
+            np.uint8
+        )
+        empty = depth >= 1.0
+        gray[empty] = self._background[empty]
+        return gray[:, :, None]
 
     def render_overhead(self) -> np.ndarray:
         """Colour view from above the room centre: ``(R, R, 3)`` uint8 (R is ``render_size``)."""
@@ -454,6 +486,7 @@ class DockScene:
         height = 8.0
         fov = math.degrees(2.0 * math.atan(extent / height))
         cid = self.client
+        p.changeVisualShape(self.floor, -1, rgbaColor=_FLOOR_RGBA, physicsClientId=cid)
         view = p.computeViewMatrix((0.0, 0.0, height), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), physicsClientId=cid)
         proj = p.computeProjectionMatrixFOV(fov, 1.0, 1.0, 20.0, physicsClientId=cid)
         _, _, rgba, _, _ = p.getCameraImage(
@@ -467,6 +500,7 @@ class DockScene:
             flags=p.ER_NO_SEGMENTATION_MASK,
             physicsClientId=cid,
         )
+        p.changeVisualShape(self.floor, -1, rgbaColor=(0.0, 0.0, 0.0, 0.0), physicsClientId=cid)
         return np.asarray(rgba, dtype=np.uint8).reshape(r, r, 4)[:, :, :3].copy()
 
     # ------------------------------------------------------------------ teardown

@@ -179,12 +179,12 @@ def test_reward_terms_function() -> None:
     t = reward_terms(-1.0, -0.9, False, True, "shaped", 0.99, 0.01, 10.0, 0.02)
     assert t == pytest.approx({"step": -0.01, "success": 0.0, "progress": 0.99 * -0.9 + 1.0, "contact": -0.02})
     t = reward_terms(-0.04, -0.01, True, False, "shaped")
-    assert t == pytest.approx({"step": -0.01, "success": 10.0, "progress": 0.04, "contact": 0.0})
+    assert t == pytest.approx({"step": -0.05, "success": 10.0, "progress": 0.04, "contact": 0.0})
     t = reward_terms(-1.0, -0.9, False, True, "sparse")
-    assert t == {"step": -0.01, "success": 0.0, "progress": 0.0, "contact": 0.0}
-    assert potential(0.5, 0.3) == pytest.approx(-(0.5 + 0.3 * 0.5 * 0.3))
-    assert potential(2.0, 3.0) == pytest.approx(-2.0)
-    assert potential(0.0, -0.2, heading_weight=1.0) == pytest.approx(-0.2)
+    assert t == {"step": -0.05, "success": 0.0, "progress": 0.0, "contact": 0.0}
+    assert potential(0.5, 0.3) == pytest.approx(-10.0 * (0.5 + 0.3 * 0.5 * 0.3))
+    assert potential(2.0, 3.0) == pytest.approx(-20.0)
+    assert potential(0.0, -0.2, heading_weight=1.0, scale=1.0) == pytest.approx(-0.2)
 
 
 def test_rewards_on_constructed_poses() -> None:
@@ -193,20 +193,20 @@ def test_rewards_on_constructed_poses() -> None:
     x0, y0, e0 = -0.6, 0.1, 0.3
     env.set_robot_pose(*env.dock_frame_to_world(x0, y0, e0))
     d0 = math.hypot(x0, y0)
-    phi0 = -(d0 + 0.3 * (1 - d0 / 1.0) * e0)
+    phi0 = -10.0 * (d0 + 0.3 * (1 - d0 / 1.0) * e0)
     # Standing still: only the discounting of the potential and the step cost.
     obs, reward, _, _, info = env.step(np.zeros(2, np.float32))
     assert info["reward_terms"]["progress"] == pytest.approx(0.99 * phi0 - phi0, abs=1e-9)
-    assert float(reward) == pytest.approx(-0.01 + 0.99 * phi0 - phi0, abs=1e-9)
+    assert float(reward) == pytest.approx(-0.05 + 0.99 * phi0 - phi0, abs=1e-9)
     assert info["distance_to_dock"] == pytest.approx(d0, abs=1e-9)
     # Full speed ahead for 0.1 s: 3 cm along the heading, which is e0 off the dock axis.
     _, reward, _, _, info = env.step(np.array([1.0, 0.0], np.float32))
     x1, y1 = x0 + 0.03 * math.cos(e0), y0 + 0.03 * math.sin(e0)
     d1 = math.hypot(x1, y1)
-    phi1 = -(d1 + 0.3 * (1 - d1 / 1.0) * e0)
+    phi1 = -10.0 * (d1 + 0.3 * (1 - d1 / 1.0) * e0)
     assert info["distance_to_dock"] == pytest.approx(d1, abs=1e-6)
-    assert info["reward_terms"]["progress"] == pytest.approx(0.99 * phi1 - phi0, abs=1e-6)
-    assert float(reward) == pytest.approx(-0.01 + 0.99 * phi1 - phi0, abs=1e-6)
+    assert info["reward_terms"]["progress"] == pytest.approx(0.99 * phi1 - phi0, abs=1e-5)
+    assert float(reward) == pytest.approx(-0.05 + 0.99 * phi1 - phi0, abs=1e-5)
     # State observation of the constructed pose (dock frame, heading error, distance, bearing).
     bearing = math.atan2(-y1, -x1) - e0
     expected = [x1, y1, math.cos(e0), math.sin(e0), d1, math.cos(bearing), math.sin(bearing)]
@@ -225,7 +225,7 @@ def test_sparse_reward_and_contact_cost() -> None:
     sparse = make_base(reward_mode="sparse", max_obstacles=0)
     sparse.reset(seed=2)
     _, reward, _, _, _ = sparse.step(np.array([1.0, 0.0], np.float32))
-    assert float(reward) == pytest.approx(-0.01)
+    assert float(reward) == pytest.approx(-0.05)
     sparse.close()
     env = make_base(max_obstacles=0)
     env.reset(seed=2)
@@ -237,9 +237,9 @@ def test_sparse_reward_and_contact_cost() -> None:
     phi0 = env._phi
     _, reward, _, _, info = env.step(np.array([1.0, 0.0], np.float32))
     assert info["in_contact"] and info["collisions"] == 1
-    assert info["reward_terms"]["contact"] == pytest.approx(-0.02)
+    assert info["reward_terms"]["contact"] == pytest.approx(-0.1)
     terms = info["reward_terms"]
-    assert float(reward) == pytest.approx(-0.01 - 0.02 + terms["progress"])
+    assert float(reward) == pytest.approx(-0.05 - 0.1 + terms["progress"])
     assert terms["progress"] == pytest.approx(0.99 * env._phi - phi0)
     # The wall blocks: the robot moved less than 3 cm and did not leave the room.
     assert env.layout.distance_to_walls(*env.robot_pose[:2]) >= ROBOT_RADIUS - 0.01

@@ -28,62 +28,68 @@ from envs.scene import SUBSTEPS
 from envs.scripted import PolicyController, evaluate_controller
 
 
-def measure_speed(env_id: str, n_steps: int = 2000, seed: int = 0) -> dict[str, float]:
+def measure_speed(env_id: str, n_steps: int = 2000, seed: int = 0, repeats: int = 5) -> dict[str, float]:
     """Steps per second of ``env_id`` under random actions, and its render + physics lower bound.
 
-    The bound replays the poses of the timed run: it renders the camera at each (camera variants) and
-    runs ``SUBSTEPS`` solver steps, with none of the env's Python around them.
+    The bound replays the poses of the timed steps: it renders the camera at each (camera variants) and
+    runs ``SUBSTEPS`` solver steps, with none of the env's Python around them. The machine is shared and
+    noisy, so steps and bound are timed in ``repeats`` interleaved blocks and each keeps its fastest block.
 
     :param env_id: a registered id
-    :param n_steps: steps timed
+    :param n_steps: steps timed in all
     :param seed: seed of the episodes and actions
+    :param repeats: interleaved blocks
     :return: ``steps_per_s``, ``step_ms``, ``render_ms``, ``physics_ms``, ``bound_ms`` and ``ratio``
         (step time over bound)
     """
     env = gym.make(env_id)
     base = env.unwrapped
     assert isinstance(base, RoombaDockEnv)
+    scene = base._scene
     rng = np.random.default_rng(seed)
-    actions = rng.uniform(-1.0, 1.0, size=(n_steps, 2)).astype(np.float32)
+    block = max(1, n_steps // repeats)
+    actions = rng.uniform(-1.0, 1.0, size=(block, 2)).astype(np.float32)
     env.reset(seed=seed)
     for a in actions[:100]:  # warm-up
         env.step(a)
-    env.reset(seed=seed)
-    poses = []
-    t0 = time.perf_counter()
-    for a in actions:
-        _, _, terminated, truncated, _ = env.step(a)
-        if terminated or truncated:
-            env.reset()
-    step_s = time.perf_counter() - t0
-    # Poses again, outside the timing.
-    env.reset(seed=seed)
-    for a in actions:
-        _, _, terminated, truncated, _ = env.step(a)
-        poses.append(base.robot_pose)
-        if terminated or truncated:
-            env.reset()
-    scene = base._scene
-    render_s = 0.0
-    if base.obs_mode == "camera":
+    step_s = render_s = physics_s = math.inf
+    for rep in range(repeats):
+        env.reset(seed=seed + rep)
         t0 = time.perf_counter()
-        for x, y, yaw in poses:
-            scene.x, scene.y, scene.yaw = x, y, yaw
-            scene.render_camera_rgba()
-        render_s = time.perf_counter() - t0
-    cid = scene.client
-    t0 = time.perf_counter()
-    for _ in range(n_steps * SUBSTEPS):
-        p.stepSimulation(physicsClientId=cid)
-    physics_s = time.perf_counter() - t0
+        for a in actions:
+            _, _, terminated, truncated, _ = env.step(a)
+            if terminated or truncated:
+                env.reset()
+        step_s = min(step_s, time.perf_counter() - t0)
+        # The same poses again, untimed, then the camera alone at each of them.
+        env.reset(seed=seed + rep)
+        poses = []
+        for a in actions:
+            _, _, terminated, truncated, _ = env.step(a)
+            poses.append(base.robot_pose)
+            if terminated or truncated:
+                env.reset()
+        if base.obs_mode == "camera":
+            t0 = time.perf_counter()
+            for x, y, yaw in poses:
+                scene.set_robot_pose(x, y, yaw)  # two pybullet calls, a few microseconds
+                scene.render_camera_rgba()
+            render_s = min(render_s, time.perf_counter() - t0)
+        else:
+            render_s = 0.0
+        cid = scene.client
+        t0 = time.perf_counter()
+        for _ in range(block * SUBSTEPS):
+            p.stepSimulation(physicsClientId=cid)
+        physics_s = min(physics_s, time.perf_counter() - t0)
     env.close()
     bound = render_s + physics_s
     return {
-        "steps_per_s": n_steps / step_s,
-        "step_ms": 1e3 * step_s / n_steps,
-        "render_ms": 1e3 * render_s / n_steps,
-        "physics_ms": 1e3 * physics_s / n_steps,
-        "bound_ms": 1e3 * bound / n_steps,
+        "steps_per_s": block / step_s,
+        "step_ms": 1e3 * step_s / block,
+        "render_ms": 1e3 * render_s / block,
+        "physics_ms": 1e3 * physics_s / block,
+        "bound_ms": 1e3 * bound / block,
         "ratio": step_s / bound,
     }
 
@@ -111,7 +117,8 @@ def learn_state_curve(
     :param eval_seed: seed of the first evaluation episode
     :param env_kwargs: extra keyword arguments of the env
     :param verbose: print each checkpoint
-    :return: one dict per checkpoint: ``steps``, ``success_rate``, ``mean_time_to_dock``, ``wall_s``
+    :return: one dict per checkpoint: ``steps``, ``success_rate``, ``mean_time_to_dock`` (evaluation),
+        ``train_success_rate`` (last 20 training episodes), ``train_episodes`` and ``wall_s``
     """
     import torch
     from stable_baselines3 import SAC
@@ -127,21 +134,31 @@ def learn_state_curve(
     rows: list[dict[str, float]] = []
     start = time.perf_counter()
 
+    train_episodes: list[bool] = []
+
     class _Eval(BaseCallback):
         def _on_step(self) -> bool:
+            for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
+                if done:
+                    train_episodes.append(bool(info.get("is_success", False)))
             if self.num_timesteps % eval_every == 0:
+                recent = train_episodes[-20:]
                 res = evaluate_controller(eval_env, PolicyController(model), n_eval, eval_seed)
                 row = {
                     "steps": float(self.num_timesteps),
                     "success_rate": res["success_rate"],
                     "mean_time_to_dock": res["mean_time_to_dock"],
+                    "train_success_rate": float(np.mean(recent)) if recent else float("nan"),
+                    "train_episodes": float(len(train_episodes)),
                     "wall_s": time.perf_counter() - start,
                 }
                 rows.append(row)
                 if verbose:
                     print(
                         f"steps={self.num_timesteps} success_rate={row['success_rate']:.2f} "
-                        f"mean_time_to_dock={row['mean_time_to_dock']:.2f}s wall={row['wall_s']:.0f}s",
+                        f"mean_time_to_dock={row['mean_time_to_dock']:.2f}s "
+                        f"train_success_rate(last 20)={row['train_success_rate']:.2f} "
+                        f"train_episodes={len(train_episodes)} wall={row['wall_s']:.0f}s",
                         flush=True,
                     )
             return True
@@ -152,7 +169,7 @@ def learn_state_curve(
     if csv_path:
         os.makedirs(os.path.dirname(csv_path) or ".", exist_ok=True)
         with open(csv_path, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=["steps", "success_rate", "mean_time_to_dock", "wall_s"])
+            writer = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["steps"])
             writer.writeheader()
             writer.writerows(rows)
         if verbose:
