@@ -45,6 +45,8 @@ class AERRReplayBuffer(ReplayBuffer):
     :param optimize_memory_usage: accepted for SB3 compatibility; observations are always stored once
     :param handle_timeout_termination: accepted for SB3 compatibility; truncation is always told
         apart from termination (truncated episodes bootstrap from their terminal observation)
+    :param refresh_latents: write recomputed latents back (the AERR method); False is an
+        ablation that keeps the latents the agent acted on
     """
 
     observations: dict[str, np.ndarray]  # type: ignore[assignment]
@@ -60,6 +62,7 @@ class AERRReplayBuffer(ReplayBuffer):
         n_envs: int = 1,
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
+        refresh_latents: bool = True,
     ) -> None:
         # BaseBuffer's set-up only: ReplayBuffer's would allocate a second observation array.
         BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs=n_envs)
@@ -78,6 +81,7 @@ class AERRReplayBuffer(ReplayBuffer):
         self.latent_dim = latent_dim
         self.optimize_memory_usage = False  # observations are always stored once
         self.handle_timeout_termination = True
+        self.refresh_latents = refresh_latents
         rows, envs = self.buffer_size, n_envs
         obs_parts = observation_space.spaces if isinstance(observation_space, spaces.Dict) else {"": observation_space}
         self.observations = {
@@ -307,7 +311,8 @@ class AERRReplayBuffer(ReplayBuffer):
     def update_latents(self, samples: AERRReplayBufferSamples, latents: np.ndarray, next_latents: np.ndarray) -> None:
         """
         Write the recomputed ``mu_t`` back at ``t``, and ``mu_{t+1}`` at ``t + 1`` where that
-        step is stored (not after an episode end).
+        step is stored (not after an episode end). Where a slot is both a sampled ``t`` and
+        another sample's ``t + 1``, the ``mu_{t+1}`` write (made with the fresher context) wins.
 
         :param samples: the batch the latents were computed for
         :param latents: ``mu_t`` ``[B, D]``, finite
@@ -320,6 +325,8 @@ class AERRReplayBuffer(ReplayBuffer):
             raise ValueError(f"latents must have shape {shape}, got {latents.shape} and {next_latents.shape}")
         if not (np.all(np.isfinite(latents)) and np.all(np.isfinite(next_latents))):
             raise ValueError("refusing to write non-finite latents into the replay buffer")
+        if not self.refresh_latents:
+            return
         rows, envs = samples.positions, samples.env_indices
         now = self.n_adds - 1
         self.latents[rows, envs] = latents

@@ -1,4 +1,4 @@
-"""Tiny environments for tests: cheap, seeded, and each needing memory in a known way."""
+"""Tiny tasks for tests and benchmarks: cheap, seeded, and each needing memory in a known way."""
 
 from typing import Any
 
@@ -11,19 +11,22 @@ class BitMemoryEnv(gym.Env[np.ndarray, np.ndarray]):
     """
     Only the first observation of an episode carries a random bit; later ones carry none.
 
-    Observation ``[cue, first, noise]``: ``cue`` is ``+1`` or ``-1`` at the first step and ``0``
+    Observation ``[cue, first, noise_1..noise_n]``: ``cue`` is ``+1`` or ``-1`` at the first step and ``0``
     afterwards. With ``reward_at_end`` the reward at each step after the first is
     ``-(a_0 - cue)^2 / 4``: an agent without memory can do no better than ``a_0 = 0`` (reward
     ``-0.25`` a step), one that remembers the cue gets 0.
 
     :param episode_length: steps per episode (the episode is then truncated)
     :param reward_at_end: give the memory-dependent reward (otherwise the reward is 0)
+    :param noise_dim: uniform noise entries in each observation (they wash the cue out of an
+        untrained recurrent encoder)
     """
 
     metadata: dict[str, Any] = {"render_modes": []}
 
-    def __init__(self, episode_length: int = 24, reward_at_end: bool = False) -> None:
-        self.observation_space = spaces.Box(-2.0, 2.0, (3,), np.float32)
+    def __init__(self, episode_length: int = 24, reward_at_end: bool = False, noise_dim: int = 1) -> None:
+        self.observation_space = spaces.Box(-2.0, 2.0, (2 + noise_dim,), np.float32)
+        self.noise_dim = noise_dim
         self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
         self.episode_length = episode_length
         self.reward_at_end = reward_at_end
@@ -32,8 +35,8 @@ class BitMemoryEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _obs(self) -> np.ndarray:
         first = self.t == 0
-        noise = self.np_random.uniform(-1, 1)
-        return np.array([self.bit if first else 0.0, float(first), noise], dtype=np.float32)
+        noise = self.np_random.uniform(-1, 1, self.noise_dim)
+        return np.array([self.bit if first else 0.0, float(first), *noise], dtype=np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)

@@ -1,0 +1,98 @@
+"""No backpropagation through time: an update sees single time steps and its context is data."""
+
+import numpy as np
+import pytest
+import torch as th
+
+from sb3_aerr import SAC, AERRPolicy
+from sb3_aerr.bench.tasks import BitMemoryEnv
+
+TINY = dict(latent_dim=8, encoder_net_arch=[16], decoder_net_arch=[16], prior_net_arch=[16], net_arch=[16])
+
+
+def filled_model(lags) -> SAC:
+    model = SAC(
+        AERRPolicy,
+        BitMemoryEnv(episode_length=40),
+        learning_starts=200,
+        buffer_size=1000,
+        batch_size=32,
+        seed=0,
+        policy_kwargs=dict(TINY, lags=lags),
+        device="cpu",
+    )
+    model.learn(200)  # warm-up only: the buffer fills, no update yet
+    return model
+
+
+def capture_samples(model: SAC) -> list:
+    captured = []
+    sample = model.replay_buffer.sample
+
+    def spy(*args, **kwargs):
+        captured.append(sample(*args, **kwargs))
+        return captured[-1]
+
+    model.replay_buffer.sample = spy
+    return captured
+
+
+@pytest.mark.parametrize("lags", [(1,), (1, 2, 4, 8, 16, 32)])
+def test_one_update_runs_each_network_on_single_steps(lags):
+    model = filled_model(lags)
+    aerr = model.policy.aerr
+    calls: dict[str, list[tuple[int, ...]]] = {"trunk": [], "posterior": [], "decoder": []}
+    hooks = [
+        aerr.trunk.register_forward_hook(lambda m, i, o: calls["trunk"].append(tuple(i[0].shape))),
+        aerr.posterior.register_forward_hook(lambda m, i, o: calls["posterior"].append(tuple(i[0].shape))),
+        aerr.decoder_torso.register_forward_hook(lambda m, i, o: calls["decoder"].append(tuple(i[0].shape))),
+    ]
+    captured = capture_samples(model)
+    model.train(gradient_steps=1, batch_size=32)
+    for hook in hooks:
+        hook.remove()
+    # t with grad and t+1 without: two encoder passes and one decode, whatever the longest lag
+    assert calls["trunk"] == [(32, 3), (32, 3)]
+    assert len(calls["posterior"]) == 2 and all(shape[0] == 32 for shape in calls["posterior"])
+    assert calls["decoder"] == [(32, 8)]
+    data = captured[0]
+    for name in ("context", "next_context", "context_mask", "latents"):
+        tensor = getattr(data, name)
+        assert not tensor.requires_grad and tensor.grad is None, name
+
+
+def test_context_with_a_graph_is_refused():
+    model = filled_model((1, 2))
+    data = model.replay_buffer.sample(8)
+    context = data.context.clone().requires_grad_(True)
+    with pytest.raises(AssertionError, match="replay data"):
+        model.policy.aerr(data.observations, data.prev_actions, data.firsts, context, data.context_mask)
+
+
+def test_loss_gradient_does_not_reach_the_stored_latents():
+    """Gradients of the loss land in the network parameters only; the buffer holds numpy data."""
+    model = filled_model((1, 2, 4))
+    data = model.replay_buffer.sample(16)
+    out = model.policy.aerr(data.observations, data.prev_actions, data.firsts, data.context, data.context_mask)
+    grad_fn_inputs = set()
+    stack = [out.latents.grad_fn]
+    while stack:  # walk the autograd graph: no leaf in it is a replayed latent
+        fn = stack.pop()
+        if fn is None:
+            continue
+        if hasattr(fn, "variable"):
+            grad_fn_inputs.add(id(fn.variable))
+        stack.extend(next_fn for next_fn, _ in fn.next_functions)
+    params = {id(p) for p in model.policy.aerr.parameters()}
+    assert grad_fn_inputs and grad_fn_inputs <= params
+    assert id(data.context) not in grad_fn_inputs
+
+
+def test_acting_memory_never_carries_a_graph():
+    model = filled_model((1, 2))
+    obs = np.zeros((1, 3), dtype=np.float32)
+    _, state = model.policy.predict(obs, None, np.ones(1, bool))
+    assert isinstance(state.latents, np.ndarray)
+    latent = model.policy.encode_step(th.as_tensor(obs), state)
+    assert latent.requires_grad  # outside no_grad the encoder builds a graph for this step only
+    assert not th.as_tensor(state.latents).requires_grad

@@ -1,0 +1,91 @@
+"""Latent refresh: after an update the sampled slots hold the current encoder's means."""
+
+import numpy as np
+import torch as th
+
+from sb3_aerr import SAC, AERRPolicy
+from sb3_aerr.bench.tasks import BitMemoryEnv
+
+TINY = dict(
+    latent_dim=6, lags=(1, 2, 4), encoder_net_arch=[16], decoder_net_arch=[16], prior_net_arch=[16], net_arch=[16]
+)
+
+
+def frozen_encoder_model(refresh: bool = True) -> SAC:
+    """A filled buffer and an encoder whose learning rate is so small that it does not move."""
+    model = SAC(
+        AERRPolicy,
+        BitMemoryEnv(episode_length=12),
+        learning_starts=150,
+        buffer_size=1000,
+        seed=3,
+        replay_buffer_kwargs=dict(refresh_latents=refresh),
+        policy_kwargs=dict(TINY, aerr_learning_rate=1e-30),
+        device="cpu",
+    )
+    model.learn(150)
+    return model
+
+
+def test_sampled_slots_hold_current_means():
+    model = frozen_encoder_model()
+    buffer = model.replay_buffer
+    rng = np.random.default_rng(0)
+    buffer.latents[: buffer.size()] = rng.normal(size=buffer.latents[: buffer.size()].shape)  # stale on purpose
+    before = buffer.latents.copy()
+    captured = []
+    sample = buffer.sample
+    buffer.sample = lambda *a, **k: captured.append(sample(*a, **k)) or captured[-1]
+    model.train(gradient_steps=1, batch_size=24)
+    data = captured[0]
+    aerr = model.policy.aerr
+    with th.no_grad():
+        expected = aerr.encode(data.observations, data.prev_actions, data.firsts, data.context, data.context_mask).mean
+        next_context = th.cat([expected[:, None], data.next_context[:, 1:]], dim=1)
+        zeros = th.zeros_like(data.firsts)
+        expected_next = aerr.encode(
+            data.next_observations, data.actions, zeros, next_context, data.next_context_mask
+        ).mean
+    rows, envs = data.positions, data.env_indices
+    has_next = data.next_in_buffer
+    # a slot that is both a sampled t and another sample's t+1 gets mu_{t+1} (written last,
+    # with the fresher context); check the others
+    successors = set(zip(((rows[has_next] + 1) % buffer.buffer_size).tolist(), envs[has_next].tolist(), strict=True))
+    only_t = [i for i in range(len(rows)) if (rows[i], envs[i]) not in successors]
+    assert only_t
+    np.testing.assert_allclose(
+        buffer.latents[rows[only_t], envs[only_t]], expected.numpy()[only_t], rtol=1e-5, atol=1e-5
+    )
+    sampled = set(zip(rows.tolist(), envs.tolist(), strict=True))
+    check = [i for i in np.flatnonzero(has_next) if ((rows[i] + 1) % buffer.buffer_size, envs[i]) not in sampled]
+    assert check
+    next_rows = (rows[check] + 1) % buffer.buffer_size
+    np.testing.assert_allclose(
+        buffer.latents[next_rows, envs[check]], expected_next.numpy()[check], rtol=1e-5, atol=1e-5
+    )
+    assert np.any(buffer.latents[rows, envs] != before[rows, envs])
+    # slots neither sampled nor successors keep their values
+    touched = np.zeros(buffer.latents.shape[:2], dtype=bool)
+    touched[rows, envs] = True
+    touched[(rows[has_next] + 1) % buffer.buffer_size, envs[has_next]] = True
+    np.testing.assert_array_equal(buffer.latents[~touched], before[~touched])
+    assert model.logger.name_to_value["aerr/staleness"] > 0.1  # the random latents were far from the means
+
+
+def test_refresh_off_keeps_latents():
+    model = frozen_encoder_model(refresh=False)
+    before = model.replay_buffer.latents.copy()
+    model.train(gradient_steps=2, batch_size=24)
+    np.testing.assert_array_equal(model.replay_buffer.latents, before)
+
+
+def test_warm_up_latents_match_the_encoder():
+    """During warm-up the encoder runs: stored mu_t equal the encoder's means on the stored context."""
+    model = frozen_encoder_model()
+    buffer = model.replay_buffer
+    data = buffer.get_steps(np.arange(0, 100), np.zeros(100, dtype=np.int64))
+    with th.no_grad():
+        mu = model.policy.aerr.encode(
+            data.observations, data.prev_actions, data.firsts, data.context, data.context_mask
+        )
+    np.testing.assert_allclose(data.latents.numpy(), mu.mean.numpy(), rtol=1e-5, atol=1e-5)
