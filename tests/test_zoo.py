@@ -1,0 +1,271 @@
+"""rl_zoo3 integration: configs, the train / enjoy / record_video wrappers, -optimize, errors."""
+
+import argparse
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import optuna
+import pytest
+import yaml
+from rl_zoo3.hyperparams_opt import sample_sac_params
+from stable_baselines3.common.callbacks import EvalCallback
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+import envs  # noqa: F401
+from sb3_aerr import SAC, zoo
+from sb3_aerr.common.callbacks import DockingEvalCallback, DockingStatsCallback
+from sb3_aerr.sac.baseline import SharedCnnSACPolicy
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ROOT / "zoo_configs"
+# Every (config file, env id) entry, with the algorithm its file is for.
+ALGO_OF_FILE = {
+    "aerr_sac.yml": "aerr_sac",
+    "aerr_sac_cpu.yml": "aerr_sac",
+    "sac.yml": "sac",
+    "sac_cpu.yml": "sac",
+    "sac_shared.yml": "sac_shared",
+    "sac_shared_cpu.yml": "sac_shared",
+}
+ENTRIES = [(name, env_id) for name in sorted(ALGO_OF_FILE) for env_id in yaml.safe_load((CONFIGS / name).read_text())]
+
+
+def _args(**overrides: Any) -> argparse.Namespace:
+    return argparse.Namespace(env_kwargs=None, **overrides)
+
+
+def _manager(config: Path, algo: str, env_id: str, folder: Path, **kwargs: Any) -> zoo.ZooExperimentManager:
+    zoo.register()
+    return zoo.ZooExperimentManager(
+        _args(),
+        algo,
+        env_id,
+        str(folder),
+        n_timesteps=kwargs.pop("n_timesteps", 300),
+        eval_freq=kwargs.pop("eval_freq", -1),
+        config=str(config),
+        seed=0,
+        verbose=0,
+        device="cpu",
+        **kwargs,
+    )
+
+
+def test_config_files_are_all_covered() -> None:
+    assert sorted(p.name for p in CONFIGS.glob("*.yml")) == sorted(ALGO_OF_FILE)
+
+
+@pytest.mark.parametrize(("name", "env_id"), ENTRIES)
+def test_every_config_parses_and_builds(name: str, env_id: str, tmp_path: Path) -> None:
+    algo = ALGO_OF_FILE[name]
+    # Everything from the file, except a small buffer (the paper-scale ones would reserve GBs).
+    manager = _manager(CONFIGS / name, algo, env_id, tmp_path, hyperparams={"buffer_size": 500})
+    result = manager.setup_experiment()
+    assert result is not None
+    model, saved = result
+    try:
+        raw = yaml.safe_load((CONFIGS / name).read_text())[env_id]
+        assert model.gamma == raw["gamma"] and model.batch_size == raw["batch_size"]
+        assert model.learning_starts == raw["learning_starts"]
+        if algo == "aerr_sac":
+            assert isinstance(model, SAC)
+            assert type(model.policy).__name__ == "AERRPolicy"
+            assert tuple(model.policy_kwargs["lags"]) == (1, 2, 4, 8, 16, 32)  # the paper's
+            assert set(model.policy_kwargs["priors"]) == {"unconditional", "forward", "associative"}
+        if algo == "sac_shared":
+            assert isinstance(model.policy, SharedCnnSACPolicy)
+        size = raw.get("env_kwargs", {}).get("image_size", 84)
+        if env_id == "RoombaDock-v0":
+            channels = raw.get("frame_stack", 1)
+            assert model.observation_space.shape == (channels, size, size)
+        if name == "aerr_sac.yml":  # the paper scale
+            assert model.policy_kwargs["latent_dim"] == 512 and size == 84
+    finally:
+        assert model.env is not None
+        model.env.close()
+
+
+def _train(tmp_path: Path, *extra: str) -> Path:
+    from sb3_aerr import train
+
+    train.main(
+        [
+            "--algo", "aerr_sac", "--env", "RoombaDock-v0", "-conf", str(CONFIGS / "aerr_sac_cpu.yml"),
+            "-n", "300", "--eval-freq", "150", "--eval-episodes", "1", "--save-freq", "150",
+            "-f", str(tmp_path / "logs"), "-tb", str(tmp_path / "tb"), "--seed", "0", "--num-threads", "1",
+            # 100-step episodes, so that 300 steps finish some (replaces the config's env_kwargs)
+            "--env-kwargs", "image_size:36", "max_episode_steps:100", "--log-interval", "1",
+            "-params", "learning_starts:100", "buffer_size:1000", *extra,
+        ]
+    )  # fmt: skip
+    return tmp_path / "logs" / "aerr_sac" / "RoombaDock-v0_1"
+
+
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _train(tmp_path_factory.mktemp("zoo"))
+
+
+def test_train_wrapper_300_steps_with_eval_and_save(trained_run: Path) -> None:
+    for name in ("RoombaDock-v0.zip", "best_model.zip", "rl_model_150_steps.zip", "rl_model_300_steps.zip"):
+        assert (trained_run / name).is_file(), name
+    evaluations = np.load(trained_run / "evaluations.npz")
+    assert list(evaluations["timesteps"]) == [150, 300]
+    assert evaluations["successes"].shape == (2, 1)
+    config = yaml.load((trained_run / "RoombaDock-v0" / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
+    assert config["env_kwargs"] == {"image_size": 36, "max_episode_steps": 100}
+    assert config["learning_starts"] == 100
+    model = SAC.load(trained_run / "RoombaDock-v0.zip")
+    assert model.num_timesteps == 300 and model.observation_space.shape == (1, 36, 36)
+
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    (run,) = (trained_run.parents[2] / "tb" / "RoombaDock-v0").iterdir()
+    tags = set(EventAccumulator(str(run)).Reload().Tags()["scalars"])
+    assert {"rollout/success_rate", "rollout/ep_rew_mean", "eval/success_rate", "eval/mean_reward"} <= tags
+    assert "eval/n_docked" in tags  # and eval/time_to_dock, rollout/time_to_dock once something docks
+    assert {"aerr/loss", "aerr/staleness", "train/critic_loss"} <= tags
+
+
+def test_enjoy_loads_the_result(trained_run: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from sb3_aerr import enjoy
+
+    folder = str(trained_run.parents[1])
+    enjoy.main(["--algo", "aerr_sac", "--env", "RoombaDock-v0", "-f", folder, "--no-render", "-n", "220"])
+    out = capsys.readouterr().out
+    assert "RoombaDock-v0_1/RoombaDock-v0.zip" in out
+    assert "Success rate:" in out and "Episode Length 100" in out
+
+
+def test_record_video_uses_the_config_env_kwargs(trained_run: Path, tmp_path: Path) -> None:
+    pytest.importorskip("moviepy")
+    from sb3_aerr import record_video
+
+    folder = str(trained_run.parents[1])
+    record_video.main(["--algo", "aerr_sac", "--env", "RoombaDock-v0", "-f", folder, "-n", "20", "-o", str(tmp_path)])
+    assert list(tmp_path.glob("*.mp4"))
+
+
+# --- hyperparameter optimisation
+
+
+def test_aerr_sampler_merges_into_policy_kwargs() -> None:
+    zoo.register()
+    base = {"policy": "AERRPolicy", "policy_kwargs": "dict(lags=(1, 2), image_channels=(8, 8, 8, 8), latent_dim=7)"}
+    token = zoo._BASE_HYPERPARAMS.set(base)
+    try:
+        study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+        trial = study.ask()
+        sampled = zoo.sample_aerr_sac_params(trial, 2, 1, {})
+        sac_sampled = zoo.rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER["sac_shared"](
+            study.ask(), 2, 1, {"using_her_replay_buffer": False}
+        )
+    finally:
+        zoo._BASE_HYPERPARAMS.reset(token)
+    kwargs = sampled["policy_kwargs"]
+    assert kwargs["lags"] == (1, 2) and kwargs["image_channels"] == (8, 8, 8, 8)  # kept from the config
+    assert kwargs["latent_dim"] == trial.params["latent_dim"]  # sampled wins
+    assert trial.user_attrs["policy_kwargs"] == repr(kwargs)
+    assert sac_sampled["policy_kwargs"]["lags"] == (1, 2) and "net_arch" in sac_sampled["policy_kwargs"]
+    assert "lags" not in sample_sac_params(study.ask(), 2, 1, {"using_her_replay_buffer": False})["policy_kwargs"]
+    # what the sampler produces is a valid aerr_sac configuration
+    zoo.validate_hyperparameters("aerr_sac", {**sampled, "policy": "AERRPolicy", "n_timesteps": 1}, "sampled")
+
+
+def test_optimize_two_workers_share_one_sqlite_study(tmp_path: Path) -> None:
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    optuna.create_study(storage=storage, study_name="aerr", direction="maximize")  # as an operator would
+    command = [
+        sys.executable, "-m", "sb3_aerr.train", "--algo", "aerr_sac", "--env", "RoombaDock-v0",
+        "-conf", str(CONFIGS / "aerr_sac_cpu.yml"), "-optimize", "--storage", storage, "--study-name", "aerr",
+        "--n-trials", "1", "-n", "150", "--n-evaluations", "1", "--eval-episodes", "1", "--sampler", "random",
+        "--pruner", "none", "--no-optim-plots", "--num-threads", "1", "--verbose", "0",
+        "-params", "learning_starts:100", "buffer_size:1000",
+    ]  # fmt: skip
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
+    workers = []
+    for i in range(2):
+        log = tmp_path / f"worker{i}.log"
+        workers.append((subprocess.Popen([*command, "-f", str(tmp_path / f"logs{i}"), "--seed", str(i)], cwd=tmp_path,
+                                         env=env, stdout=log.open("w"), stderr=subprocess.STDOUT), log))  # fmt: skip
+    for process, log in workers:
+        assert process.wait(timeout=300) == 0, log.read_text()[-3000:]
+    study = optuna.load_study(storage=storage, study_name="aerr")
+    trials = study.get_trials(states=[optuna.trial.TrialState.COMPLETE])
+    assert len(trials) == 2
+    for trial in trials:
+        kwargs = eval(trial.user_attrs["policy_kwargs"])
+        assert kwargs["lags"] == (1, 2, 4, 8, 16, 32) and kwargs["image_channels"] == (16, 32, 32, 32)  # config
+        assert kwargs["latent_dim"] == trial.params["latent_dim"]  # sampled
+
+
+# --- clear errors for bad configs
+
+
+def _bad_config(tmp_path: Path, **changes: Any) -> Path:
+    entry = yaml.safe_load((CONFIGS / "aerr_sac_cpu.yml").read_text())["RoombaDock-v0"]
+    entry.update(changes)
+    path = tmp_path / "bad.yml"
+    path.write_text(yaml.safe_dump({"RoombaDock-v0": entry}))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"learnig_rate": 0.001}, "unknown hyperparameter for aerr_sac 'learnig_rate'; did you mean 'learning_rate'?"),
+        ({"buffer_size": "1e6"}, "'buffer_size' must be int, got the string '1e6' (PyYAML reads 1e6 as a string"),
+        ({"learning_starts": 100.5}, "'learning_starts' must be an int, got 100.5"),
+        ({"policy": "AERRPolcy"}, "unknown policy for SAC 'AERRPolcy'; did you mean 'AERRPolicy'?"),
+        ({"policy_kwargs": "dict(latnt_dim=8)"}, "unknown policy_kwargs key for AERRPolicy 'latnt_dim'"),
+        ({"policy_kwargs": "dict(latent_dim='big')"}, "policy_kwargs of AERRPolicy: 'latent_dim' must be int"),
+        ({"policy_kwargs": "dict(critic_trains_encoder=1)"}, "'critic_trains_encoder' must be true or false"),
+        ({"policy_kwargs": "dict(features_extractor_kwargs=dict(feature_dim=8))"}, "'feature_dim'"),
+        ({"policy_kwargs": "dict(priors=('unconditional', 'bogus'))"}, "bogus"),
+        ({"seed": 3}, "'seed' is set by rl_zoo3 (command line)"),
+    ],
+)
+def test_bad_config_key_or_value_names_it(tmp_path: Path, changes: dict[str, Any], message: str) -> None:
+    manager = _manager(_bad_config(tmp_path, **changes), "aerr_sac", "RoombaDock-v0", tmp_path)
+    with pytest.raises(zoo.ConfigError) as error:
+        manager.setup_experiment()
+    assert message in str(error.value)
+    assert "bad.yml [RoombaDock-v0]" in str(error.value)
+
+
+def test_bad_params_override_names_it(tmp_path: Path) -> None:
+    with pytest.raises(zoo.ConfigError, match="'batch_size' must be an int, got 32.5"):
+        _train(tmp_path, "batch_size:32.5")
+
+
+# --- docking metrics
+
+
+def test_docking_stats_callback_logs_time_to_dock(tmp_path: Path) -> None:
+    callback = DockingStatsCallback(window=2)
+    logger = configure(str(tmp_path), ["csv"])
+    callback.model = argparse.Namespace(logger=logger, num_timesteps=0)  # type: ignore[assignment]
+    steps = [
+        ([{"is_success": False}, {"is_success": False}], [False, False]),
+        ([{"is_success": True, "time_to_dock": 10.0}, {"is_success": False}], [True, True]),
+        ([{"is_success": True, "time_to_dock": 20.0}, {"is_success": True, "time_to_dock": 40.0}], [True, True]),
+    ]
+    values = []
+    for infos, dones in steps:
+        callback.locals = {"infos": infos, "dones": np.array(dones)}
+        callback.on_step()
+        values.append(logger.name_to_value.get("rollout/time_to_dock"))
+    assert values == [None, 10.0, 30.0]  # the window keeps the last 2 docked episodes
+
+
+def test_docking_eval_callback_keeps_rl_zoo3_settings(tmp_path: Path) -> None:
+    env = DummyVecEnv([lambda: __import__("gymnasium").make("Pendulum-v1")])
+    original = EvalCallback(env, n_eval_episodes=3, eval_freq=7, log_path=str(tmp_path), deterministic=False)
+    upgraded = DockingEvalCallback.from_eval_callback(original)
+    assert (upgraded.n_eval_episodes, upgraded.eval_freq, upgraded.deterministic) == (3, 7, False)
+    assert upgraded.log_path == original.log_path and upgraded.eval_env is env

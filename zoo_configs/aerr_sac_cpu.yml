@@ -1,0 +1,38 @@
+# AERR-SAC, CPU scale: what learns at all on a 2-core machine without a GPU.
+#   python -m sb3_aerr.train --algo aerr_sac --env RoombaDock-v0 -conf zoo_configs/aerr_sac_cpu.yml
+# Same task as the paper-scale zoo_configs/aerr_sac.yml, cheaper everywhere. The baselines at
+# this scale (zoo_configs/sac_cpu.yml, zoo_configs/sac_shared_cpu.yml) share every SAC number,
+# the image size and the head sizes, so that curves compare at equal steps and equal data.
+# [measured] one environment step plus one update, 1 thread, this machine (2 shared cores):
+#   48 px, batch 64:  AERR 71 ms, shared-CNN SAC 56 ms, frame-stack SAC 106 ms (paper-ish nets);
+#   36 px, batch 32:  AERR 40 ms, shared-CNN SAC 31 ms, frame-stack SAC 45 ms (the nets below).
+# Origins: [paper], [SB3], [DESIGN], [measured], [choice] as in zoo_configs/aerr_sac.yml.
+RoombaDock-v0:
+  env_kwargs:
+    image_size: 36             # [measured] the smallest the CNNs accept (SB3: at least 36 px a side)
+  n_timesteps: 50000           # [choice] ~1 h per run at the costs above with train_freq 2
+  policy: AERRPolicy
+  buffer_size: 50000           # [choice] every step of the run
+  learning_starts: 1000        # [choice] 2 episodes of random actions
+  batch_size: 32               # [measured] cost grows ~linearly with the batch on CPU
+  learning_rate: !!float 3e-4  # [SB3]
+  gamma: 0.99                  # [SB3] and the env's reward shaping
+  tau: 0.005                   # [SB3]
+  train_freq: 2                # [measured] one update every 2 steps halves the cost
+  gradient_steps: 1
+  policy_kwargs: "dict(
+    latent_dim=64,
+    lags=(1, 2, 4, 8, 16, 32),
+    priors=('unconditional', 'forward', 'associative'),
+    beta=0.01,
+    forward_uses_action=True,
+    critic_trains_encoder=False,
+    encoder_net_arch=(128,),
+    decoder_net_arch=(128,),
+    prior_net_arch=(128,),
+    image_channels=(16, 32, 32, 32),
+    features_extractor_kwargs=dict(features_dim=128),
+    net_arch=[128, 128],
+  )"
+  # lags and priors as the paper [paper]; latent 64 (paper 512), MLPs of 128 (AERRPolicy default
+  # 512), decoder filters halved, trunk features 128 (paper-scale 512): [measured] cost above.

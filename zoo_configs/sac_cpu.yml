@@ -1,0 +1,18 @@
+# Stock SB3 SAC("CnnPolicy") with 4 stacked frames, CPU scale. Every number as in
+# zoo_configs/aerr_sac_cpu.yml (see its [measured] costs), so curves compare at equal steps.
+#   python -m sb3_aerr.train --algo sac --env RoombaDock-v0 -conf zoo_configs/sac_cpu.yml
+RoombaDock-v0:
+  env_kwargs:
+    image_size: 36
+  frame_stack: 4               # [choice] as zoo_configs/sac.yml
+  n_timesteps: 50000
+  policy: CnnPolicy
+  buffer_size: 50000           # obs and next_obs, 4 frames each: ~520 MB at 36 px
+  learning_starts: 1000
+  batch_size: 32
+  learning_rate: !!float 3e-4
+  gamma: 0.99
+  tau: 0.005
+  train_freq: 2
+  gradient_steps: 1
+  policy_kwargs: "dict(features_extractor_kwargs=dict(features_dim=128), net_arch=[128, 128])"

@@ -1,0 +1,17 @@
+# The shared-CNN SAC baseline (sb3_aerr/sac/baseline.py), CPU scale. Every number as in
+# zoo_configs/aerr_sac_cpu.yml (see its [measured] costs), so curves compare at equal steps.
+#   python -m sb3_aerr.train --algo sac_shared --env RoombaDock-v0 -conf zoo_configs/sac_shared_cpu.yml
+RoombaDock-v0:
+  env_kwargs:
+    image_size: 36
+  n_timesteps: 50000
+  policy: sb3_aerr.sac.baseline.SharedCnnSACPolicy
+  buffer_size: 50000
+  learning_starts: 1000
+  batch_size: 32
+  learning_rate: !!float 3e-4
+  gamma: 0.99
+  tau: 0.005
+  train_freq: 2
+  gradient_steps: 1
+  policy_kwargs: "dict(features_extractor_kwargs=dict(features_dim=128), net_arch=[128, 128])"
