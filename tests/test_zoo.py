@@ -269,3 +269,27 @@ def test_docking_eval_callback_keeps_rl_zoo3_settings(tmp_path: Path) -> None:
     upgraded = DockingEvalCallback.from_eval_callback(original)
     assert (upgraded.n_eval_episodes, upgraded.eval_freq, upgraded.deterministic) == (3, 7, False)
     assert upgraded.log_path == original.log_path and upgraded.eval_env is env
+
+
+# --- the learning-curve benchmark (its figure and summary; training is what the tests above cover)
+
+
+def test_curves_summary_and_plot_from_csv(tmp_path: Path) -> None:
+    from sb3_aerr.bench import curves
+
+    for seed, rates in ((0, [0.0, 0.6, 0.8, 1.0]), (1, [0.2, 0.8, 1.0, 1.0])):
+        rows = [
+            {
+                "method": "aerr_sac", "seed": seed, "steps": 1000 * (i + 1) + seed, "wall_s": 10.0 * i,
+                "episodes": 5, "success_rate": rate, "time_to_dock": 20.0 - i,
+                "time_to_dock_capped": 50.0 - 30.0 * rate, "mean_reward": 0.0, "rollout_success_rate": rate,
+            }
+            for i, rate in enumerate(rates)
+        ]  # fmt: skip
+        (tmp_path / "aerr_sac" / f"seed{seed}").mkdir(parents=True)
+        curves._write_rows(tmp_path / "aerr_sac" / f"seed{seed}" / "evals.csv", rows)
+    loaded = curves.load_curves(tmp_path)
+    assert curves.steps_to(loaded["aerr_sac"][0]) == 3000 and curves.steps_to(loaded["aerr_sac"][1]) == 2001
+    text = curves.summary(loaded)
+    assert "mean steps to 80% (mean curve): 3000" in text  # mean success 0.7 at ~2000, 0.9 at ~3000
+    assert curves.plot(tmp_path).stat().st_size > 10_000

@@ -1,0 +1,361 @@
+"""
+Learning curves of the AERR paper's figure 6: time to dock against environment steps, AERR-SAC
+against the two SAC baselines, for several seeds.
+
+::
+
+    python -m sb3_aerr.bench.curves --methods aerr_sac sac_shared sac_framestack --seeds 0 1 \\
+        --steps 50000 --out runs/curves            # train (resumes from its checkpoints)
+    python -m sb3_aerr.bench.curves --out runs/curves --plot   # figure and summary only
+
+Methods, each built by rl_zoo3's ExperimentManager from its zoo config (``--scale cpu`` picks
+the ``*_cpu.yml`` files, ``--scale paper`` the others), so the curves use exactly the
+configurations ``python -m sb3_aerr.train`` uses:
+
+- ``aerr_sac``: ``sb3_aerr.SAC`` with ``AERRPolicy`` (``zoo_configs/aerr_sac[_cpu].yml``);
+- ``sac_shared``: SAC with one CNN shared by actor and critic, trained by the critic
+  (``zoo_configs/sac_shared[_cpu].yml``);
+- ``sac_framestack``: stock SB3 ``SAC("CnnPolicy")`` on 4 stacked frames (``zoo_configs/sac[_cpu].yml``).
+
+All runs advance in turns, ``--eval-freq`` steps at a time, so that at any moment they have
+similar step counts. After each turn a run is evaluated (``--eval-episodes`` deterministic
+episodes), checkpointed (``model.zip`` and ``replay_buffer.pkl`` in ``OUT/METHOD/seedS/``) and
+one row is appended to ``OUT/METHOD/seedS/evals.csv``. Training always stops on the first step
+of a new episode, so that a checkpoint never holds half an episode; a run started again
+continues from its checkpoint (rows past it are dropped). Tensorboard logs go to ``OUT/tb``.
+
+Measures per evaluation: ``success_rate``; ``time_to_dock`` (s, mean over docked episodes);
+``time_to_dock_capped`` (s, mean over all episodes, an episode that does not dock counting its
+full duration, i.e. the 50 s time limit): the figure plots the latter, so that a method which
+rarely docks cannot look fast.
+"""
+
+import argparse
+import csv
+import math
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_aerr import zoo
+from sb3_aerr.common.callbacks import DockingStatsCallback, episode_time_to_dock
+
+ROOT = Path(__file__).resolve().parents[2]
+# method -> (rl_zoo3 algorithm, config file stem)
+METHODS = {
+    "aerr_sac": ("aerr_sac", "aerr_sac"),
+    "sac_shared": ("sac_shared", "sac_shared"),
+    "sac_framestack": ("sac", "sac"),
+}
+LABELS = {
+    "aerr_sac": "AERR-SAC",
+    "sac_shared": "SAC, shared CNN (critic-trained)",
+    "sac_framestack": "SAC CnnPolicy, 4 frames",
+}
+FIELDS = [
+    "method",
+    "seed",
+    "steps",
+    "wall_s",
+    "episodes",
+    "success_rate",
+    "time_to_dock",
+    "time_to_dock_capped",
+    "mean_reward",
+    "rollout_success_rate",
+]
+
+
+class StopAtNewEpisode(BaseCallback):
+    """Stop ``learn`` on the first step of a new episode once ``target`` steps are reached."""
+
+    def __init__(self, target: int) -> None:
+        super().__init__()
+        self.target = target
+        self._episode_ended = False
+
+    def _on_step(self) -> bool:
+        # Returning False here drops this step's transition (SB3 stores it after the callback),
+        # which is the first step of an episode: the buffer then ends on a complete episode.
+        if self._episode_ended and self.num_timesteps > self.target:
+            return False
+        self._episode_ended = bool(np.all(self.locals["dones"]))
+        return True
+
+
+@dataclass
+class Run:
+    """One method and seed: its model, evaluation env and files."""
+
+    method: str
+    seed: int
+    directory: Path
+    model: BaseAlgorithm
+    eval_env: VecEnv
+    wall_s: float = 0.0
+    rows: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def steps(self) -> int:
+        return int(self.model.num_timesteps)
+
+
+def _read_rows(path: Path) -> list[dict[str, Any]]:
+    if not path.is_file():
+        return []
+    with path.open() as f:
+        return [
+            {k: (v if k == "method" else float(v) if v not in ("", "nan") else math.nan) for k, v in row.items()}
+            for row in csv.DictReader(f)
+        ]
+
+
+def _write_rows(path: Path, rows: list[dict[str, Any]]) -> None:
+    tmp = path.with_suffix(".tmp")
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, path)
+
+
+def make_run(method: str, seed: int, out: Path, scale: str, env_id: str, device: str) -> Run:
+    """
+    Build (or reload from its checkpoint) one run through rl_zoo3's ExperimentManager.
+
+    :param method: a key of :data:`METHODS`
+    :param seed: random seed
+    :param out: output folder of the benchmark
+    :param scale: ``cpu`` or ``paper`` (which zoo config files)
+    :param env_id: environment id
+    :param device: torch device
+    :return: the run
+    """
+    algo, stem = METHODS[method]
+    config = ROOT / "zoo_configs" / f"{stem}{'_cpu' if scale == 'cpu' else ''}.yml"
+    directory = out / method / f"seed{seed}"
+    directory.mkdir(parents=True, exist_ok=True)
+    checkpoint = directory / "model.zip"
+    zoo.register()
+    manager = zoo.ZooExperimentManager(
+        argparse.Namespace(env_kwargs=None, method=method, seed=seed),
+        algo,
+        env_id,
+        str(directory / "zoo"),
+        tensorboard_log=str(out / "tb" / f"{method}_seed{seed}"),
+        eval_freq=-1,
+        config=str(config),
+        seed=seed,
+        verbose=0,
+        device=device,
+        trained_agent=str(checkpoint) if checkpoint.is_file() else "",
+    )
+    result = manager.setup_experiment()
+    assert result is not None
+    model, _ = result
+    eval_env = manager.create_envs(1, eval_env=True)
+    eval_env.seed(10_000 + seed)
+    rows = [row for row in _read_rows(directory / "evals.csv") if row["steps"] <= model.num_timesteps]
+    run = Run(method, seed, directory, model, eval_env, wall_s=rows[-1]["wall_s"] if rows else 0.0, rows=rows)
+    print(f"{method} seed {seed}: {'resumed at' if checkpoint.is_file() else 'new,'} {run.steps} steps ({config.name})")
+    return run
+
+
+def evaluate(model: BaseAlgorithm, env: VecEnv, n_episodes: int) -> dict[str, float]:
+    """
+    Deterministic evaluation episodes (with recurrent state, as SB3's ``evaluate_policy``).
+
+    :param model: the agent
+    :param env: a one-environment VecEnv
+    :param n_episodes: number of episodes
+    :return: success rate, time to dock (docked episodes) and capped time to dock (all episodes)
+    """
+    successes: list[bool] = []
+    times: list[float] = []
+    capped: list[float] = []
+
+    def on_step(locals_: dict[str, Any], _globals: dict[str, Any]) -> None:
+        if locals_["done"]:
+            info = locals_["info"]
+            t = episode_time_to_dock(info)
+            successes.append(t is not None)
+            if t is not None:
+                times.append(t)
+            capped.append(t if t is not None else float(info.get("sim_time", math.nan)))
+
+    rewards, _ = evaluate_policy(model, env, n_eval_episodes=n_episodes, deterministic=True, callback=on_step)
+    return {
+        "episodes": len(successes),
+        "success_rate": float(np.mean(successes)),
+        "time_to_dock": float(np.mean(times)) if times else math.nan,
+        "time_to_dock_capped": float(np.mean(capped)),
+        "mean_reward": float(np.mean(rewards)),
+    }
+
+
+def advance(run: Run, target: int, eval_episodes: int) -> None:
+    """Train ``run`` to ``target`` steps (to the next episode start), evaluate, checkpoint."""
+    start = time.time()
+    if run.steps < target:
+        stats = DockingStatsCallback()
+        run.model.learn(
+            target - run.steps + 2_000,  # the stop callback ends it at the next episode start
+            callback=[stats, StopAtNewEpisode(target)],
+            reset_num_timesteps=False,
+            tb_log_name=run.method,
+            log_interval=10,
+        )
+    result = evaluate(run.model, run.eval_env, eval_episodes)
+    run.model.save(run.directory / "model.zip")
+    if hasattr(run.model, "save_replay_buffer"):
+        tmp = run.directory / "replay_buffer.tmp.pkl"
+        run.model.save_replay_buffer(tmp)
+        os.replace(tmp, run.directory / "replay_buffer.pkl")
+    run.wall_s += time.time() - start
+    success_buffer: Sequence[bool] = run.model.ep_success_buffer or []
+    row = {
+        "method": run.method,
+        "seed": run.seed,
+        "steps": run.steps,
+        "wall_s": round(run.wall_s, 1),
+        "rollout_success_rate": float(np.mean(success_buffer)) if len(success_buffer) else math.nan,
+        **result,
+    }
+    run.rows.append(row)
+    _write_rows(run.directory / "evals.csv", run.rows)
+    print(
+        f"{run.method:15s} seed {run.seed} steps {run.steps:7d} wall {run.wall_s:7.0f}s  success "
+        f"{row['success_rate']:.2f}  time to dock {row['time_to_dock']:.1f}s "
+        f"(capped {row['time_to_dock_capped']:.1f}s)",
+        flush=True,
+    )
+
+
+def train(args: argparse.Namespace) -> None:
+    runs = [make_run(m, s, args.out, args.scale, args.env, args.device) for m in args.methods for s in args.seeds]
+    target = args.eval_freq * (min(run.steps for run in runs) // args.eval_freq + 1)
+    while target <= args.steps:
+        for run in runs:
+            if run.steps < target:
+                advance(run, target, args.eval_episodes)
+        target += args.eval_freq
+    for run in runs:
+        run.eval_env.close()
+        assert run.model.env is not None
+        run.model.env.close()
+
+
+# --------------------------------------------------------------------------------------------
+# Figure and summary
+
+
+def load_curves(out: Path) -> dict[str, dict[int, list[dict[str, Any]]]]:
+    """``{method: {seed: rows}}`` from every ``OUT/METHOD/seedS/evals.csv``."""
+    curves: dict[str, dict[int, list[dict[str, Any]]]] = {}
+    for path in sorted(out.glob("*/seed*/evals.csv")):
+        rows = _read_rows(path)
+        if rows:
+            curves.setdefault(str(rows[0]["method"]), {})[int(rows[0]["seed"])] = rows
+    return curves
+
+
+def _on_grid(seeds: dict[int, list[dict[str, Any]]], key: str) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of all seeds on a common step grid (eval points differ by < one episode)."""
+    n = min(len(rows) for rows in seeds.values())
+    steps = np.array([np.mean([rows[i]["steps"] for rows in seeds.values()]) for i in range(n)])
+    values = np.array([[rows[i][key] for i in range(n)] for rows in seeds.values()], dtype=float)
+    return steps, values
+
+
+def steps_to(rows: Sequence[dict[str, Any]], success: float = 0.8) -> float:
+    """First evaluated step count with a success rate of at least ``success`` (nan if none)."""
+    return next((float(r["steps"]) for r in rows if r["success_rate"] >= success), math.nan)
+
+
+def summary(curves: dict[str, dict[int, list[dict[str, Any]]]]) -> str:
+    """A text table: steps to 80% success and the final figures, per method and seed."""
+    lines = [
+        f"{'method':15s} {'seed':>4s} {'steps':>7s} {'wall_s':>7s} {'to 80%':>7s} {'success':>7s} "
+        f"{'ttd_s':>6s} {'capped':>6s} {'rollout':>7s}"
+    ]
+    for method, seeds in curves.items():
+        for seed, rows in sorted(seeds.items()):
+            last = rows[-1]
+            lines.append(
+                f"{method:15s} {seed:4d} {int(last['steps']):7d} {last['wall_s']:7.0f} {steps_to(rows):7.0f} "
+                f"{last['success_rate']:7.2f} {last['time_to_dock']:6.1f} {last['time_to_dock_capped']:6.1f} "
+                f"{last['rollout_success_rate']:7.2f}"
+            )
+        steps, success = _on_grid(seeds, "success_rate")
+        mean = success.mean(axis=0)
+        reached = np.flatnonzero(mean >= 0.8)
+        lines.append(
+            f"{method:15s} mean steps to 80% (mean curve): {steps[reached[0]] if reached.size else math.nan:.0f}"
+        )
+    return "\n".join(lines)
+
+
+def plot(out: Path) -> Path:
+    """Write ``OUT/figure6.png``: time to dock and success rate against steps, mean and min-max."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curves = load_curves(out)
+    fig, (ax_time, ax_success) = plt.subplots(1, 2, figsize=(11, 4))
+    for method, seeds in curves.items():
+        label = f"{LABELS.get(method, method)} ({len(seeds)} seeds)"
+        for ax, key in ((ax_time, "time_to_dock_capped"), (ax_success, "success_rate")):
+            steps, values = _on_grid(seeds, key)
+            (line,) = ax.plot(steps, values.mean(axis=0), marker="o", ms=3, label=label)
+            ax.fill_between(steps, values.min(axis=0), values.max(axis=0), color=line.get_color(), alpha=0.2)
+    ax_time.set(xlabel="environment steps", ylabel="time to dock (s; failures count 50 s)", title="Time to dock")
+    ax_success.set(xlabel="environment steps", ylabel="docking success rate", title="Success", ylim=(-0.05, 1.05))
+    for ax in (ax_time, ax_success):
+        ax.grid(alpha=0.3)
+    ax_success.legend(fontsize=8)
+    fig.suptitle("RoombaDock-v0: AERR-SAC and SAC baselines (mean, min-max over seeds)")
+    fig.tight_layout()
+    path = out / "figure6.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """Command line: see the module docstring."""
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
+    parser.add_argument("--steps", type=int, default=50_000, help="environment steps per run")
+    parser.add_argument("--out", type=Path, default=Path("runs/curves"))
+    parser.add_argument("--scale", choices=["cpu", "paper"], default="cpu", help="zoo config files to use")
+    parser.add_argument("--env", default="RoombaDock-v0")
+    parser.add_argument("--eval-freq", type=int, default=5_000, help="steps between evaluations and checkpoints")
+    parser.add_argument("--eval-episodes", type=int, default=10)
+    parser.add_argument("--device", default="auto")
+    parser.add_argument("--plot", action="store_true", help="only write the figure and print the summary")
+    args = parser.parse_args(argv)
+
+    import envs  # noqa: F401  (registers RoombaDock-v0)
+
+    if not args.plot:
+        train(args)
+    curves = load_curves(args.out)
+    if curves:
+        print(summary(curves))
+        print(f"figure: {plot(args.out)}")
+
+
+if __name__ == "__main__":
+    main()
