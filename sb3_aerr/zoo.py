@@ -50,6 +50,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import EvalCallback
 
 from sb3_aerr.common.callbacks import DockingEvalCallback, DockingStatsCallback
+from sb3_aerr.sac.sac import SAC
 
 __all__ = [
     "ZOO_ONLY_KEYS",
@@ -89,16 +90,6 @@ class ConfigError(ValueError):
     """A zoo configuration (file, ``-params`` or Optuna trial) has a bad key or value."""
 
 
-def _aerr_sac_class() -> type[BaseAlgorithm] | None:
-    try:
-        from sb3_aerr import SAC  # type: ignore[attr-defined]
-    except ImportError as error:  # the AERR core is not installed in this tree yet
-        if getattr(error, "name", "") not in ("sb3_aerr", "sb3_aerr.sac", "sb3_aerr.sac.sac", None):
-            raise
-        return None
-    return SAC  # type: ignore[no-any-return]
-
-
 def register() -> None:
     """
     Add ``aerr_sac`` and ``sac_shared`` to rl_zoo3's ``ALGOS``, their samplers to
@@ -108,11 +99,9 @@ def register() -> None:
     algos = rl_zoo3.utils.ALGOS
     samplers: dict[str, Any] = rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER
     converters: dict[str, Any] = rl_zoo3.hyperparams_opt.HYPERPARAMS_CONVERTER
-    aerr_sac = _aerr_sac_class()
-    if aerr_sac is not None:
-        algos["aerr_sac"] = aerr_sac
-        samplers["aerr_sac"] = sample_aerr_sac_params
-        converters["aerr_sac"] = convert_aerr_sac_params
+    algos["aerr_sac"] = SAC
+    samplers["aerr_sac"] = sample_aerr_sac_params
+    converters["aerr_sac"] = convert_aerr_sac_params
     algos["sac_shared"] = stable_baselines3.SAC
     sac_sampler = rl_zoo3.hyperparams_opt.sample_sac_params
     samplers["sac_shared"] = samplers["sac"] = merging_policy_kwargs(sac_sampler)
