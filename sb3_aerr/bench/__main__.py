@@ -1,0 +1,30 @@
+"""``python -m sb3_aerr.bench NAME [args]``: run one benchmark (``all`` runs each with its defaults)."""
+
+import importlib
+import sys
+
+BENCHMARKS = {
+    "env": "sb3_aerr.bench.env",
+    "update": "sb3_aerr.bench.update",
+    "memory_probe": "sb3_aerr.bench.memory_probe",
+    "curves": "sb3_aerr.bench.curves",
+}
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in ("-h", "--help"):
+        print(__doc__)
+        print("benchmarks:", ", ".join(BENCHMARKS))
+        return
+    name, rest = argv[0], argv[1:]
+    names = [n for n in BENCHMARKS if n != "curves"] if name == "all" else [name]
+    for each in names:
+        if each not in BENCHMARKS:
+            raise SystemExit(f"unknown benchmark {each!r}; choose from {', '.join(BENCHMARKS)} or all")
+        print(f"### {each}", flush=True)
+        importlib.import_module(BENCHMARKS[each]).main(rest)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,202 @@
+"""
+Cost of AERR-SAC against SB3's SAC, measured in one run (ratios; the machines are noisy).
+
+``python -m sb3_aerr.bench update`` prints:
+
+- one AERR-SAC gradient step against one SB3 ``SAC("CnnPolicy")`` step on the same 84 px images,
+  at batch 64 and 256 (interleaved repetitions, medians);
+- the AERR update with ``lags=(1,)``, the default lags and lags up to 128 (flat: nothing is
+  unrolled), beside the same encoder trained by BPTT over the same horizon;
+- replay memory per stored step against one observation plus one latent;
+- one acting step (``predict`` with memory) against SB3 ``CnnPolicy``'s.
+"""
+
+import argparse
+import functools
+import time
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import SAC as SB3SAC
+
+from sb3_aerr.common.losses import aerr_loss
+from sb3_aerr.common.type_aliases import AERRForward
+from sb3_aerr.sac.policies import AERRPolicy
+from sb3_aerr.sac.sac import SAC
+
+
+class RandomImageEnv(gym.Env[np.ndarray, np.ndarray]):
+    """Random 84x84x1 uint8 frames with RoombaDock-v0's spaces; no simulator cost in the way."""
+
+    def __init__(self, size: int = 84, episode_length: int = 500) -> None:
+        self.observation_space = spaces.Box(0, 255, (size, size, 1), np.uint8)
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.episode_length = episode_length
+        self.t = 0
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        self.t = 0
+        return self.observation_space.sample(), {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        self.t += 1
+        return self.observation_space.sample(), 0.0, False, self.t >= self.episode_length, {}
+
+
+def filled(model: Any, n_steps: int) -> Any:
+    model.learn(n_steps)  # learning_starts > n_steps: warm-up steps only, the buffer fills
+    return model
+
+
+def aerr_model(n_steps: int, **policy_kwargs: Any) -> SAC:
+    return filled(
+        SAC(
+            AERRPolicy,
+            RandomImageEnv(),
+            learning_starts=n_steps + 1,
+            buffer_size=n_steps + 10,
+            policy_kwargs=policy_kwargs,
+            device="cpu",
+            seed=0,
+        ),
+        n_steps,
+    )
+
+
+def sb3_model(n_steps: int) -> SB3SAC:
+    return filled(
+        SB3SAC(
+            "CnnPolicy", RandomImageEnv(), learning_starts=n_steps + 1, buffer_size=n_steps + 10, device="cpu", seed=0
+        ),
+        n_steps,
+    )
+
+
+def median_time(fn: Callable[[], Any], repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
+def interleaved(fns: dict[str, Callable[[], Any]], repeats: int) -> dict[str, float]:
+    """Median seconds of each function, timed in alternation so that load changes hit all alike."""
+    for fn in fns.values():  # warm-up
+        fn()
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            start = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - start)
+    return {name: float(np.median(values)) for name, values in times.items()}
+
+
+def bptt_step(model: SAC, horizon: int, batch_size: int) -> Callable[[], None]:
+    """One update of the same encoder trained by BPTT: unroll ``horizon`` steps with grad, then backprop."""
+    policy: AERRPolicy = model.policy
+    aerr = policy.aerr
+    lags = policy.lags
+    obs = th.randint(0, 256, (horizon, batch_size, 1, 84, 84), dtype=th.uint8)
+    actions = th.rand(horizon, batch_size, 2) * 2 - 1
+
+    def step() -> None:
+        history: list[th.Tensor] = []
+        total = th.zeros(())
+        for t in range(horizon):
+            context = th.stack(
+                [history[-k] if k <= len(history) else th.zeros(batch_size, policy.latent_dim) for k in lags], dim=1
+            )  # [B, L, D], with grad through earlier steps
+            mask = th.tensor([float(k <= len(history)) for k in lags]).expand(batch_size, -1)
+            firsts = th.full((batch_size, 1), float(t == 0))
+            prev = actions[t - 1] if t else th.zeros(batch_size, 2)
+            parts = aerr.preprocess(obs[t])
+            features = aerr.extract_features(parts)
+            posterior = aerr.posterior_from_features(features, prev, firsts, context, mask)
+            z = posterior.mean + posterior.log_std.exp() * th.randn_like(posterior.mean)
+            out = AERRForward(parts, features, posterior, z, aerr.decode(z), {})
+            terms = aerr_loss(
+                out, prev, firsts, context.detach(), mask, lags, {"unconditional": policy.betas["unconditional"]}
+            )
+            total = total + terms["loss"]
+            history.append(posterior.mean)
+        policy.aerr_optimizer.zero_grad()
+        total.backward()
+        policy.aerr_optimizer.step()
+
+    return step
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (1 keeps shared machines comparable)")
+    parser.add_argument("--batch-sizes", type=int, nargs="+", default=[64, 256])
+    parser.add_argument("--skip-bptt", action="store_true")
+    args = parser.parse_args(argv)
+    th.set_num_threads(args.threads)
+    n_fill = 1200
+    print(f"torch threads: {th.get_num_threads()}, repeats: {args.repeats} (medians), images 84x84x1")
+    aerr = aerr_model(n_fill)
+    sb3 = sb3_model(n_fill)
+
+    print("\n== gradient step: AERR-SAC (paper scale: latent 512, lags 1..32, 3 priors) vs SB3 SAC CnnPolicy")
+    for batch in args.batch_sizes:
+        steps: dict[str, Callable[[], Any]] = {
+            "aerr": functools.partial(aerr.train, 1, batch),
+            "sb3": functools.partial(sb3.train, 1, batch),
+        }
+        t = interleaved(steps, args.repeats)
+        print(
+            f"batch {batch:4d}: AERR {t['aerr'] * 1e3:7.1f} ms  SB3 {t['sb3'] * 1e3:7.1f} ms  "
+            f"ratio {t['aerr'] / t['sb3']:.2f}"
+        )
+
+    print("\n== update cost against the longest lag (batch 64): AERR (no BPTT) vs the same encoder by BPTT")
+    lag_sets = {1: (1,), 32: (1, 2, 4, 8, 16, 32), 128: (1, 2, 4, 8, 16, 32, 64, 128)}
+    for horizon, lags in lag_sets.items():
+        model = aerr_model(max(n_fill, 2 * horizon + 10), lags=lags)
+        aerr_t = median_time(functools.partial(model.train, 1, 64), args.repeats)
+        line = f"longest lag {horizon:4d} ({len(lags)} lags): AERR update {aerr_t * 1e3:7.1f} ms"
+        if not args.skip_bptt:
+            bptt_t = median_time(bptt_step(model, horizon, 64), max(1, args.repeats // 3 if horizon > 32 else 3))
+            line += f"   BPTT over {horizon:4d} steps {bptt_t * 1e3:9.1f} ms  ({bptt_t / aerr_t:.1f}x)"
+        print(line, flush=True)
+
+    print("\n== replay memory per stored step (84x84 uint8 image, latent 512 float32)")
+    per_step = aerr.replay_buffer.nbytes_per_step()
+    reference = 84 * 84 + 512 * 4
+    print(
+        f"AERRReplayBuffer {per_step:.0f} B/step, observation + latent {reference} B: ratio {per_step / reference:.3f}"
+    )
+    sb3_buffer: Any = sb3.replay_buffer
+    sb3_per_step = sum(
+        getattr(sb3_buffer, name).nbytes
+        for name in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+    ) / (sb3_buffer.buffer_size * sb3_buffer.n_envs)
+    print(f"(SB3 ReplayBuffer without latents: {sb3_per_step:.0f} B/step)")
+
+    print("\n== acting: one predict step, single env")
+    obs = RandomImageEnv().observation_space.sample()
+    state: Any = None
+
+    def aerr_predict() -> None:
+        nonlocal state
+        _, state = aerr.predict(obs, state, np.zeros(1, dtype=bool), deterministic=False)
+
+    t = interleaved({"aerr": aerr_predict, "sb3": lambda: sb3.predict(obs, deterministic=False)}, 50)
+    print(
+        f"AERR predict {t['aerr'] * 1e3:.2f} ms  SB3 CnnPolicy predict {t['sb3'] * 1e3:.2f} ms  "
+        f"ratio {t['aerr'] / t['sb3']:.2f}"
+    )
+
+
+if __name__ == "__main__":
+    main()
