@@ -20,9 +20,11 @@ from sb3_aerr.bench.tasks import BitMemoryEnv
 from sb3_aerr.sac.policies import AERRPolicy
 from sb3_aerr.sac.sac import SAC
 
-NOISE_DIM = 8
+# Noise entries per observation: they wash the bit out of an untrained recurrent encoder, so
+# reading it back at t = 16 shows propagation that training created (lags reach only 8 back).
+NOISE_DIM = 2
 PROBE_KWARGS: dict[str, Any] = dict(
-    latent_dim=16,
+    latent_dim=64,
     lags=(1, 2, 4, 8),
     encoder_net_arch=[64],
     decoder_net_arch=[64],
@@ -32,9 +34,9 @@ PROBE_KWARGS: dict[str, Any] = dict(
 
 
 def train_representation(
-    episode_length: int = 24,
+    episode_length: int = 32,
     n_episodes: int = 100,
-    gradient_steps: int = 3000,
+    gradient_steps: int = 2000,
     batch_size: int = 128,
     refresh: bool = True,
     seed: int = 0,
@@ -100,22 +102,24 @@ def probe_accuracy(
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--gradient-steps", type=int, default=3000)
+    parser.add_argument("--gradient-steps", type=int, default=2000)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     args = parser.parse_args(argv)
     th.set_num_threads(1)
     variants = {
-        "aerr (lags 1..16, refresh)": dict(),
+        "untrained encoder": dict(gradient_steps=0),
+        "aerr (lags 1..8, refresh)": dict(),
         "refresh off": dict(refresh=False),
         "lags=(1,)": dict(lags=(1,)),
     }
-    delays = (1, 4, 8, 16, 20)
+    delays = (1, 4, 8, 16, 24, 31)
     print(f"bit-probe accuracy (held-out) against delay t, {args.gradient_steps} gradient steps")
     print("variant".ljust(30) + "".join(f"t={d}".rjust(8) for d in delays) + "   seconds")
     for name, kwargs in variants.items():
         for seed in args.seeds:
             start = time.perf_counter()
-            model = train_representation(gradient_steps=args.gradient_steps, seed=seed, **kwargs)  # type: ignore[arg-type]
+            config: dict[str, Any] = {"gradient_steps": args.gradient_steps, **kwargs}
+            model = train_representation(seed=seed, **config)
             acc = probe_accuracy(model, delays)
             row = "".join(f"{acc[d]:8.3f}" for d in delays)
             print(f"{name} s{seed}".ljust(30) + row + f"   {time.perf_counter() - start:7.1f}", flush=True)
