@@ -106,7 +106,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     args = parser.parse_args(argv)
     th.set_num_threads(1)
-    variants = {
+    variants: dict[str, dict[str, Any]] = {
         "untrained encoder": dict(gradient_steps=0),
         "aerr (lags 1..8, refresh)": dict(),
         "refresh off": dict(refresh=False),
