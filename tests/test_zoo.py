@@ -254,13 +254,15 @@ def test_docking_stats_callback_logs_time_to_dock(tmp_path: Path) -> None:
         ([{"is_success": False}, {"is_success": False}], [False, False]),
         ([{"is_success": True, "time_to_dock": 10.0}, {"is_success": False}], [True, True]),
         ([{"is_success": True, "time_to_dock": 20.0}, {"is_success": True, "time_to_dock": 40.0}], [True, True]),
+        ([{"is_success": False}, {"is_success": False}], [True, False]),  # a failed end re-records the mean
     ]
     values = []
     for infos, dones in steps:
         callback.locals = {"infos": infos, "dones": np.array(dones)}
         callback.on_step()
         values.append(logger.name_to_value.get("rollout/time_to_dock"))
-    assert values == [None, 10.0, 30.0]  # the window keeps the last 2 docked episodes
+        logger.dump()  # as SB3 does at some episode ends
+    assert values == [None, 10.0, 30.0, 30.0]  # the window keeps the last 2 docked episodes
 
 
 def test_docking_eval_callback_keeps_rl_zoo3_settings(tmp_path: Path) -> None:

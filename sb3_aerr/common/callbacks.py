@@ -55,15 +55,17 @@ class DockingStatsCallback(BaseCallback):
     def _on_step(self) -> bool:
         infos = self.locals.get("infos", [])
         dones = self.locals.get("dones", [False] * len(infos))
-        recorded = False
+        episode_ended = False
         for info, done in zip(infos, dones, strict=True):
             if not done:
                 continue
+            episode_ended = True
             t = episode_time_to_dock(info)
             if t is not None:
                 self.times.append(t)
-                recorded = True
-        if recorded:
+        # SB3 dumps its logs on episode ends only (every `log_interval` episodes, after this
+        # callback), and a new `learn` call starts a new logger: record at every episode end.
+        if episode_ended and self.times:
             self.logger.record("rollout/time_to_dock", float(np.mean(self.times)))
         return True
 
