@@ -45,7 +45,7 @@ def test_prior_combinations_on_vector_env(priors):
     assert not any(k.startswith("aerr/kl_") and k[8:] not in priors for k in logged)
 
 
-@pytest.mark.parametrize("priors", [("unconditional",), ("forward",), ("associative",), PRIOR_NAMES])
+@pytest.mark.parametrize("priors", PRIOR_SETS, ids=lambda p: "+".join(p) or "none")
 def test_learn_300_on_roomba_dock_two_envs(priors):
     env = make_vec_env("RoombaDock-v0", n_envs=2, env_kwargs=SMALL_DOCK, seed=0)
     model = tiny_model(env, dict(TINY_CNN, priors=priors), learning_starts=100, train_freq=3)
@@ -54,7 +54,8 @@ def test_learn_300_on_roomba_dock_two_envs(priors):
     assert model.num_timesteps == 300
     assert model.replay_buffer.n_adds == 150  # one row per step of the two envs
     logged = model.logger.name_to_value
-    for key in ("aerr/loss", "aerr/recon_obs", "aerr/recon_lag_4", "aerr/staleness", "train/critic_loss"):
+    keys = ("aerr/loss", "aerr/recon_obs", "aerr/recon_lag_4", "aerr/staleness", "aerr/latent_age")
+    for key in (*keys, "aerr/buffer_latent_age", "train/critic_loss", "train/actor_loss", "train/ent_coef"):
         assert np.isfinite(logged[key]), key
     env.close()
 
@@ -169,3 +170,28 @@ def test_non_finite_loss_stops_before_buffer_write():
     with pytest.raises(FloatingPointError, match="aerr/recon_action"):
         model.train(gradient_steps=1, batch_size=8)
     np.testing.assert_array_equal(model.replay_buffer.latents, before)
+
+
+class DictObservation(gym.ObservationWrapper):
+    """BitMemoryEnv's vector beside a small image, as a Dict observation."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.observation_space = gym.spaces.Dict(
+            {"vec": env.observation_space, "image": gym.spaces.Box(0, 255, (36, 36, 1), np.uint8)}
+        )
+
+    def observation(self, observation: np.ndarray) -> dict:
+        image = np.full((36, 36, 1), int(127 + 100 * observation[0]), dtype=np.uint8)
+        return {"vec": observation, "image": image}
+
+
+def test_learn_300_on_dict_observations():
+    env = make_vec_env(lambda: DictObservation(BitMemoryEnv(episode_length=10)), n_envs=2, seed=0)
+    model = tiny_model(env, dict(features_extractor_kwargs=dict(cnn_output_dim=16)), learning_starts=100)
+    model.learn(300)
+    assert set(model.policy.aerr.observation_heads) == {"vec", "image"}
+    assert np.isfinite(model.logger.name_to_value["aerr/recon_obs"])
+    obs = env.reset()
+    actions, state = model.predict(obs, None, np.ones(2, dtype=bool), deterministic=True)
+    assert actions.shape == (2, 1) and state.latents.shape == (2, 4, 8)

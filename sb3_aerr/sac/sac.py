@@ -239,6 +239,7 @@ class SAC(SB3SAC):
 
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("aerr/buffer_latent_age", self.replay_buffer.mean_latent_age())
         for key, values in logs.items():
             self.logger.record(key, float(np.mean(values)))
 
