@@ -8,10 +8,10 @@ import pytest
 import torch as th
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
-from sb3_aerr.bench.tasks import BitMemoryEnv
 
 import envs  # noqa: F401  (registers RoombaDock-v0)
 from sb3_aerr import SAC, AERRPolicy, AERRReplayBuffer
+from sb3_aerr.bench.tasks import BitMemoryEnv
 from sb3_aerr.common.torch_layers import PRIOR_NAMES
 
 TINY = dict(
