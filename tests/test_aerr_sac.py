@@ -195,3 +195,17 @@ def test_learn_300_on_dict_observations():
     obs = env.reset()
     actions, state = model.predict(obs, None, np.ones(2, dtype=bool), deterministic=True)
     assert actions.shape == (2, 1) and state.latents.shape == (2, 4, 8)
+
+
+def test_policy_save_and_load_alone(tmp_path):
+    model = tiny_model(BitMemoryEnv(episode_length=10), learning_starts=30)
+    model.learn(60)
+    model.policy.save(tmp_path / "policy.pth")
+    policy = AERRPolicy.load(tmp_path / "policy.pth", device="cpu")
+    assert policy.lags == (1, 2, 4) and policy.latent_dim == 8
+    obs = np.random.default_rng(0).normal(size=(3, 3)).astype(np.float32)
+    state_a = state_b = None
+    for _ in range(3):
+        action_a, state_a = model.policy.predict(obs, state_a, deterministic=True)
+        action_b, state_b = policy.predict(obs, state_b, deterministic=True)
+        np.testing.assert_allclose(action_a, action_b, atol=1e-6)
