@@ -1,0 +1,171 @@
+"""
+Memory figures and metrics of a trained AERR-SAC model (the AERR paper, figures 1 and 5).
+
+    python -m sb3_aerr.memory --model MODEL.zip --env RoombaDock-v0 --episodes 20 --out DIR
+
+records ``--episodes`` episodes with the agent (or ``--policy scripted`` / ``random`` for the
+``envs.scripted`` controllers), and writes to ``DIR``:
+
+- ``recall_<i>.png``: true (top) and recalled (bottom) frames of episode ``i``, from ``Z_T``
+  (figure 1); ``recall_jump_<i>.png`` the same with lag jumps;
+- ``imagine_<i>.png``: imagination with the true actions (top row: the truth), and
+  ``imagine_free.png``: episodes sampled from the forward prior from an episode start (figure 5);
+- ``associate.png``: latents sampled from ``p(Z | O)`` for a frame, recalled and imagined;
+- ``recall_errors.png`` and ``imagine_errors.png``: plots of the metrics;
+- ``metrics.json`` (everything), ``recall_errors.csv``, ``recall_errors_jump.csv``, ``imagine_errors.csv``.
+"""
+
+import argparse
+import json
+import os
+import time
+from typing import Any
+
+import numpy as np
+import torch as th
+
+from sb3_aerr.memory.associate import associate
+from sb3_aerr.memory.episodes import record_episodes
+from sb3_aerr.memory.figures import (
+    associate_figure,
+    image_part,
+    imagine_strip,
+    plot_imagine_errors,
+    plot_recall_errors,
+    recall_strip,
+    save_png,
+)
+from sb3_aerr.memory.imagine import imagine
+from sb3_aerr.memory.metrics import associate_errors, imagine_errors, recall_errors, summarize_recall, write_csv
+from sb3_aerr.memory.recall import recall
+
+
+def _controller(name: str, seed: int) -> Any:
+    if name == "model":
+        return None
+    from envs.scripted import RandomController, ScriptedDockingController
+
+    return {"scripted": ScriptedDockingController(), "random": RandomController(seed)}[name]
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Record the episodes, write the figures and the metrics; returns the metrics."""
+    import envs  # noqa: F401 - registers RoombaDock-v0 and its variants
+    from sb3_aerr.sac.sac import SAC
+
+    os.makedirs(args.out, exist_ok=True)
+    start = time.perf_counter()
+    model = SAC.load(args.model, device=args.device)
+    if args.buffer:  # the references (mean frame, random latents) come from the training buffer
+        model.load_replay_buffer(args.buffer)
+    priors = model.policy.aerr.priors
+    env_kwargs = json.loads(args.env_kwargs) if args.env_kwargs else {}
+    records = record_episodes(
+        model,
+        args.env,
+        args.episodes,
+        _controller(args.policy, args.seed),
+        deterministic=not args.stochastic,
+        seed=args.seed,
+        max_steps=args.max_episode_steps,
+        env_kwargs=env_kwargs,
+    )
+    lengths = [r.length for r in records]
+    print(f"recorded {len(records)} episodes of {min(lengths)}-{max(lengths)} steps ({args.policy})", flush=True)
+    metrics: dict[str, Any] = {
+        "model": args.model,
+        "env": args.env,
+        "policy": args.policy,
+        "episodes": len(records),
+        "episode_lengths": lengths,
+        "priors": list(priors),
+        "lags": list(model.policy.aerr.lags),
+    }
+    table = recall_errors(model, records, args.max_steps_back)
+    jump_table = recall_errors(model, records, args.max_steps_back, jump=True)
+    write_csv(table, os.path.join(args.out, "recall_errors.csv"))
+    write_csv(jump_table, os.path.join(args.out, "recall_errors_jump.csv"))
+    metrics["recall"] = table
+    metrics["recall_jump"] = jump_table
+    metrics["recall_summary"] = summarize_recall(table, 32)
+    metrics["recall_jump_summary"] = summarize_recall(jump_table, 32)
+    figure = plot_recall_errors(table, f"recall error against steps back, {args.env}")
+    figure.savefig(os.path.join(args.out, "recall_errors.png"), dpi=100)
+    for i in range(min(args.strips, len(records))):
+        steps = min(args.strip_steps, records[i].length - 1)
+        save_png(
+            recall_strip(records[i], recall(model, records[i], steps), every=args.every),
+            os.path.join(args.out, f"recall_{i}.png"),
+        )
+        jumped = recall(model, records[i], steps, jump=True)
+        save_png(recall_strip(records[i], jumped, every=args.every), os.path.join(args.out, f"recall_jump_{i}.png"))
+    if "forward" in priors:
+        horizon = min(args.horizon, min(lengths) - 1)
+        imagined_table = imagine_errors(model, records, horizon)
+        write_csv(imagined_table, os.path.join(args.out, "imagine_errors.csv"))
+        metrics["imagine"] = imagined_table
+        plot_imagine_errors(imagined_table).savefig(os.path.join(args.out, "imagine_errors.png"), dpi=100)
+        for i in range(min(args.strips, len(records))):
+            imagined = imagine(model, records[i], horizon, n_samples=3, actions="record", seed=args.seed)
+            true = image_part(records[i].observations)[: horizon + 1]
+            save_png(imagine_strip(imagined, true_frames=true), os.path.join(args.out, f"imagine_{i}.png"))
+        actions: Any = "policy" if args.policy == "model" or not model.policy.aerr.forward_uses_action else None
+        if actions is None:  # the scripted data's actions: replay episode 0's
+            actions = records[0].actions[:horizon] if records[0].length >= horizon else "policy"
+        free = imagine(model, None, horizon, n_samples=4, actions=actions, seed=args.seed)
+        save_png(imagine_strip(free), os.path.join(args.out, "imagine_free.png"))
+    if "associative" in priors:
+        metrics["associate"] = associate_errors(model, records, max_steps_back=min(16, args.max_steps_back))
+        query = image_part(records[0].observations)[records[0].length // 2]
+        assoc = associate(model, query, n_samples=3, seed=args.seed)
+        past = recall(model, assoc.latents[0], min(8, args.strip_steps))
+        future = imagine(model, assoc.latents[0], 8, actions="policy") if "forward" in priors else None
+        save_png(associate_figure(query, assoc, past, future), os.path.join(args.out, "associate.png"))
+    metrics["seconds"] = time.perf_counter() - start
+    with open(os.path.join(args.out, "metrics.json"), "w") as handle:
+        json.dump(metrics, handle, indent=1, default=float)
+    return metrics
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--model", required=True, help="a saved AERR-SAC model (.zip)")
+    parser.add_argument("--env", required=True, help="a registered env id, e.g. RoombaDock-v0")
+    parser.add_argument(
+        "--env-kwargs", default=None, help="JSON keyword arguments of gym.make, e.g. '{\"image_size\": 64}'"
+    )
+    parser.add_argument("--buffer", default=None, help="the model's saved replay buffer (.pkl), for the references")
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--policy", choices=("model", "scripted", "random"), default="model", help="who acts")
+    parser.add_argument("--stochastic", action="store_true", help="sample the model's actions")
+    parser.add_argument("--max-episode-steps", type=int, default=None, help="cut recorded episodes")
+    parser.add_argument("--max-steps-back", type=int, default=64)
+    parser.add_argument("--horizon", type=int, default=16, help="steps imagined")
+    parser.add_argument("--strips", type=int, default=2, help="episodes drawn as strips")
+    parser.add_argument("--strip-steps", type=int, default=32, help="steps back drawn in a strip")
+    parser.add_argument("--every", type=int, default=1, help="draw one step in EVERY")
+    parser.add_argument("--seed", type=int, default=1000)
+    parser.add_argument("--device", default="cpu")
+    args = parser.parse_args(argv)
+    th.set_num_threads(max(1, int(os.environ.get("OMP_NUM_THREADS", "1"))))
+    metrics = run(args)
+    table = metrics["recall"]
+    print("steps_back   n  recall_mse  psnr  mean_frame_mse  current_frame_mse")
+    for i, s in enumerate(table["steps_back"]):
+        if s in (0, 1, 2, 4, 8, 16, 24, 32, 48, 64) or i == len(table["steps_back"]) - 1:
+            print(
+                f"{s:10d} {table['n'][i]:3d} {table['mse'][i]:11.5f} {table['psnr'][i]:5.1f} "
+                f"{table['mse_mean_frame'][i]:15.5f} {table['mse_current_frame'][i]:18.5f}"
+            )
+    print("recall summary:", metrics["recall_summary"])
+    if "imagine" in metrics:
+        print("imagine k-step mse:", np.round(metrics["imagine"]["mse"], 5).tolist())
+        print("last frame stays:  ", np.round(metrics["imagine"]["mse_last_frame"], 5).tolist())
+    if "associate" in metrics:
+        print("associate:", {k: v for k, v in metrics["associate"].items() if k != "recall"})
+    print(f"wrote {args.out} in {metrics['seconds']:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,108 @@
+"""A training callback that logs the memory tools' strips and metrics to tensorboard."""
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import Figure, Image
+
+from sb3_aerr.memory.episodes import Controller, aerr_policy, record_episodes
+from sb3_aerr.memory.figures import image_part, imagine_strip, plot_recall_errors, recall_strip
+from sb3_aerr.memory.imagine import imagine
+from sb3_aerr.memory.metrics import imagine_errors, recall_errors
+from sb3_aerr.memory.recall import recall
+
+# Only tensorboard can show images and figures.
+_IMAGE_EXCLUDE = ("stdout", "log", "json", "csv")
+
+
+class MemoryLogCallback(BaseCallback):
+    """
+    Every ``every_n_steps`` environment steps, record ``n_episodes`` episodes of ``env`` with
+    the agent, then log to tensorboard:
+
+    - ``memory/recall_strip`` (true over recalled frames, figure 1) and, with the forward prior,
+      ``memory/imagine_strip`` (true over imagined frames with the true actions, figure 5), as images;
+    - ``memory/recall_errors`` (the plot of error against steps back) as a figure;
+    - scalars ``memory/recall_mse_<s>``, ``memory/recall_psnr_<s>`` and the references
+      ``memory/mean_frame_mse_<s>`` and ``memory/current_frame_mse_<s>`` for each ``s`` in
+      ``log_steps_back``, and ``memory/imagine_mse_<k>`` with ``memory/last_frame_mse_<k>``.
+
+    Images go through SB3's ``logger.Image`` (no moviepy needed).
+
+    :param env: an evaluation env (a Gymnasium env, not a VecEnv) or a registered id
+    :param every_n_steps: environment steps between two logs
+    :param n_episodes: episodes recorded each time
+    :param max_steps_back: steps back recalled
+    :param horizon: steps imagined (0: no imagination)
+    :param log_steps_back: steps back logged as scalars
+    :param controller: who acts in the recorded episodes (``None``: the agent, deterministic)
+    :param max_episode_steps: cut recorded episodes after this many steps
+    :param seed: seed of the recorded episodes
+    :param verbose: verbosity level
+    """
+
+    def __init__(
+        self,
+        env: gym.Env | str,
+        every_n_steps: int = 10_000,
+        n_episodes: int = 2,
+        max_steps_back: int = 32,
+        horizon: int = 8,
+        log_steps_back: Sequence[int] = (1, 4, 16, 32),
+        controller: Controller | None = None,
+        max_episode_steps: int | None = None,
+        seed: int = 0,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose=verbose)
+        if every_n_steps < 1:
+            raise ValueError(f"every_n_steps must be at least 1, got {every_n_steps}")
+        self.eval_env = gym.make(env) if isinstance(env, str) else env
+        self.every_n_steps = every_n_steps
+        self.n_episodes = n_episodes
+        self.max_steps_back = max_steps_back
+        self.horizon = horizon
+        self.log_steps_back = tuple(log_steps_back)
+        self.controller = controller
+        self.max_episode_steps = max_episode_steps
+        self.seed = seed
+        self._last_log = 0
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps - self._last_log >= self.every_n_steps:
+            self._last_log = self.num_timesteps
+            self.log_memory()
+        return True
+
+    def log_memory(self) -> dict[str, Any]:
+        """Record episodes and log the strips and metrics now; returns the metric tables."""
+        model = self.model
+        records = record_episodes(
+            model, self.eval_env, self.n_episodes, self.controller, seed=self.seed, max_steps=self.max_episode_steps
+        )
+        table = recall_errors(model, records, self.max_steps_back)
+        for s in self.log_steps_back:
+            if s < len(table["steps_back"]):
+                self.logger.record(f"memory/recall_mse_{s}", table["mse"][s])
+                self.logger.record(f"memory/recall_psnr_{s}", table["psnr"][s])
+                self.logger.record(f"memory/mean_frame_mse_{s}", table["mse_mean_frame"][s])
+                self.logger.record(f"memory/current_frame_mse_{s}", table["mse_current_frame"][s])
+        strip = recall_strip(records[0], recall(model, records[0], self.max_steps_back), scale=1)
+        self.logger.record("memory/recall_strip", Image(strip, "HWC"), exclude=_IMAGE_EXCLUDE)
+        figure = plot_recall_errors(table)
+        self.logger.record("memory/recall_errors", Figure(figure, close=True), exclude=_IMAGE_EXCLUDE)
+        out: dict[str, Any] = {"recall": table}
+        priors = aerr_policy(model).aerr.priors
+        horizon = min(self.horizon, records[0].length - 1)
+        if "forward" in priors and horizon > 0:
+            imagined = imagine(model, records[0], horizon, n_samples=2, actions="record")
+            strip = imagine_strip(imagined, true_frames=image_part(records[0].observations)[: horizon + 1], scale=1)
+            self.logger.record("memory/imagine_strip", Image(strip, "HWC"), exclude=_IMAGE_EXCLUDE)
+            errors = imagine_errors(model, records, horizon, stride=max(1, horizon // 2), n_samples=1)
+            for k in (1, horizon):
+                self.logger.record(f"memory/imagine_mse_{k}", errors["mse"][k])
+                self.logger.record(f"memory/last_frame_mse_{k}", errors["mse_last_frame"][k])
+            out["imagine"] = errors
+        return out

@@ -1,0 +1,185 @@
+"""
+Train an AERR representation on controller data, for the memory tools' figures.
+
+The representation does not need SAC: AERR's loss alone trains it (SAC's losses never reach
+the encoder by default). This fills an AERR-SAC model's replay buffer with episodes of a
+controller (``envs.scripted``'s scripted docking controller, random actions, or the model's
+untrained actor), the encoder running at every step as when the agent acts, then runs
+``model.train`` for a wall-clock budget and saves the model (and its buffer).
+
+    python -m sb3_aerr.memory.fit --env RoombaDock64-v0 --controller scripted --steps 20000 \
+        --minutes 30 --out bench_out/memory/roomba64.zip
+"""
+
+import argparse
+import json
+import os
+import time
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3.common.logger import configure
+
+from sb3_aerr.memory.episodes import Controller, aerr_policy, as_model_obs, parts_to_tensor, seeded
+
+# A CPU-sized configuration for 64 px images (the paper's is 512-d with 32-64 filters).
+SMALL_IMAGE_KWARGS: dict[str, Any] = dict(
+    latent_dim=128,
+    features_extractor_kwargs=dict(features_dim=256, channels=(16, 32, 32, 32)),
+    image_channels=(16, 32, 32, 32),
+    encoder_net_arch=[256],
+    decoder_net_arch=[256],
+    prior_net_arch=[256],
+    net_arch=[64, 64],
+)
+
+
+def collect(
+    model: Any,
+    env: gym.Env,
+    n_steps: int,
+    controller: Controller | None = None,
+    action_noise: float = 0.0,
+    seed: int = 0,
+) -> int:
+    """
+    Add ``n_steps`` steps of ``controller`` (``None``: uniform random actions) to the model's
+    replay buffer, with the encoder's ``mu_t`` of each step.
+
+    :param model: an AERR-SAC model
+    :param env: a Gymnasium env (episode ``i`` resets with ``seed + i``)
+    :param n_steps: steps to add
+    :param controller: ``reset(env)`` / ``act(obs, env)``, given the unwrapped env
+    :param action_noise: standard deviation of Gaussian noise added to the scaled actions
+    :param seed: seed of the resets and the noise
+    :return: the number of episodes begun
+    """
+    policy = aerr_policy(model)
+    buffer = model.replay_buffer
+    rng = np.random.default_rng(seed)
+    policy.set_training_mode(False)
+    buffer.start_new_episodes()
+    episode, done, added = 0, True, 0
+    obs: Any = None
+    memory = policy.initial_memory(1)
+    with seeded(seed), th.no_grad():
+        while added < n_steps:
+            if done:
+                obs, _ = env.reset(seed=seed + episode)
+                episode += 1
+                if controller is not None:
+                    controller.reset(env.unwrapped)
+                memory = policy.initial_memory(1)
+            parts = as_model_obs(policy, obs)
+            mu = policy.encode_step(parts_to_tensor(policy, parts), memory).cpu().numpy()  # mu_t [1, D]
+            if controller is None:
+                scaled = rng.uniform(-1, 1, (1, policy.aerr.action_dim))
+            else:
+                scaled = policy.scale_action(np.asarray(controller.act(obs, env.unwrapped), np.float32).reshape(1, -1))
+            scaled = np.clip(scaled + action_noise * rng.standard_normal(scaled.shape), -1, 1).astype(np.float32)
+            next_obs, reward, terminated, truncated, _ = env.step(policy.unscale_action(scaled)[0])
+            done = bool(terminated or truncated)
+            buffer.stage_latents(mu)
+            stored = dict(parts)
+            next_parts = as_model_obs(policy, next_obs)
+            join = (lambda p: p) if isinstance(obs, dict) else (lambda p: p["obs"])
+            buffer.add(
+                join(stored),
+                join(next_parts),
+                scaled,
+                np.array([reward], dtype=np.float32),
+                np.array([done]),
+                [{"TimeLimit.truncated": bool(truncated and not terminated)}],
+            )
+            memory = policy.advance_memory(memory, mu, scaled)
+            obs = next_obs
+            added += 1
+    buffer.start_new_episodes()
+    return episode
+
+
+def fit(
+    model: Any,
+    minutes: float,
+    batch_size: int = 64,
+    chunk: int = 100,
+    log: Any = print,
+    save_path: str | None = None,
+    save_minutes: float = 10.0,
+) -> int:
+    """
+    Run ``model.train`` in chunks of ``chunk`` gradient steps for ``minutes``; returns the steps made.
+
+    :param save_path: save the model there every ``save_minutes`` (``None``: never)
+    """
+    now = time.monotonic()
+    deadline, next_save = now + 60 * minutes, now + 60 * save_minutes
+    steps = 0
+    while time.monotonic() < deadline:
+        if save_path is not None and time.monotonic() > next_save:
+            model.save(save_path)
+            next_save += 60 * save_minutes
+        model.train(gradient_steps=chunk, batch_size=batch_size)
+        steps += chunk
+        values = model.logger.name_to_value
+        log(
+            f"{steps} steps: "
+            + " ".join(
+                f"{k.split('/')[1]}={values[k]:.3f}"
+                for k in sorted(values)
+                if k.startswith("aerr/") and "lag_" not in k
+            )
+        )
+        model.logger.dump(steps)
+    return steps
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="RoombaDock64-v0")
+    parser.add_argument("--controller", choices=("scripted", "random"), default="scripted")
+    parser.add_argument("--steps", type=int, default=20_000, help="environment steps collected")
+    parser.add_argument("--action-noise", type=float, default=0.1)
+    parser.add_argument("--minutes", type=float, default=30.0, help="wall-clock training budget")
+    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--learning-rate", type=float, default=1e-3)
+    parser.add_argument("--policy-kwargs", default=None, help="JSON, merged over SMALL_IMAGE_KWARGS")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", required=True, help="model path (.zip)")
+    parser.add_argument("--save-buffer", action="store_true")
+    args = parser.parse_args(argv)
+    th.set_num_threads(1)
+    import envs  # noqa: F401 - registers the env ids
+    from envs.scripted import ScriptedDockingController
+    from sb3_aerr.sac.policies import AERRPolicy
+    from sb3_aerr.sac.sac import SAC
+
+    kwargs = {**SMALL_IMAGE_KWARGS, **(json.loads(args.policy_kwargs) if args.policy_kwargs else {})}
+    env = gym.make(args.env)
+    model = SAC(
+        AERRPolicy,
+        env,
+        buffer_size=args.steps + 100,
+        learning_starts=0,
+        learning_rate=args.learning_rate,
+        policy_kwargs=kwargs,
+        seed=args.seed,
+        device="cpu",
+    )
+    folder = os.path.splitext(args.out)[0] + "_log"
+    model.set_logger(configure(folder, ["csv", "tensorboard"]))
+    start = time.perf_counter()
+    controller = ScriptedDockingController() if args.controller == "scripted" else None
+    episodes = collect(model, env, args.steps, controller, args.action_noise, args.seed)
+    print(f"collected {args.steps} steps in {episodes} episodes in {time.perf_counter() - start:.0f} s", flush=True)
+    if args.save_buffer:  # the observations, for the references of the memory metrics
+        model.save_replay_buffer(os.path.splitext(args.out)[0] + "_buffer.pkl")
+    steps = fit(model, args.minutes, args.batch_size, log=lambda line: print(line, flush=True), save_path=args.out)
+    model.save(args.out)
+    print(f"trained {steps} gradient steps in {time.perf_counter() - start:.0f} s; saved {args.out}")
+
+
+if __name__ == "__main__":
+    main()

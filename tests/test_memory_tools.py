@@ -1,0 +1,228 @@
+"""Memory tools (issue 4): recall, imagine and associate on AERR models; shapes, seeding, errors."""
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from sb3_aerr import SAC, AERRPolicy
+from sb3_aerr.bench.tasks import BitMemoryEnv, CountingImageEnv
+from sb3_aerr.memory import (
+    EpisodeRecord,
+    associate,
+    hop_parent,
+    imagine,
+    recall,
+    record_episodes,
+)
+
+EPISODE = 16  # CountingImageEnv frames are all distinct within 18 steps (the bar moves 2 px of 36)
+TINY = dict(
+    latent_dim=16,
+    lags=(1, 2, 4, 8),
+    features_extractor_kwargs=dict(features_dim=32, channels=(4, 8, 8, 8)),
+    image_channels=(4, 8, 8, 8),
+    encoder_net_arch=[32],
+    decoder_net_arch=[32],
+    prior_net_arch=[32],
+    net_arch=[8],
+)
+
+
+def make_model(env_fn=lambda: CountingImageEnv(EPISODE), n_steps: int = 4 * EPISODE, seed: int = 0, **kwargs) -> SAC:
+    """An untrained AERR-SAC model whose buffer holds a few random-action episodes."""
+    model = SAC(
+        AERRPolicy,
+        DummyVecEnv([env_fn]),
+        learning_starts=n_steps + 1,
+        buffer_size=n_steps + 40,
+        policy_kwargs={**TINY, **kwargs},
+        seed=seed,
+        device="cpu",
+    )
+    model.learn(n_steps)
+    return model
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    th.set_num_threads(1)
+    return make_model()
+
+
+@pytest.fixture(scope="module")
+def episodes(tiny):
+    return record_episodes(tiny, CountingImageEnv(EPISODE), n_episodes=2, seed=3)
+
+
+# --- recording ------------------------------------------------------------------------
+def test_record_episodes_shapes_and_latents(tiny, episodes):
+    record = episodes[0]
+    assert isinstance(record, EpisodeRecord) and record.length == EPISODE
+    assert record.observations.shape == (EPISODE, 1, 36, 36) and record.observations.dtype == np.uint8
+    assert record.actions.shape == (EPISODE, 2) and np.all(np.abs(record.actions) <= 1)
+    assert record.latents.shape == (EPISODE, 16) and record.latents.dtype == np.float32
+    np.testing.assert_array_equal(record.prev_actions[1:], record.actions[:-1])
+    # The recorded mu_t are the agent's: predict() along the same episode computes the same latents.
+    env, state = CountingImageEnv(EPISODE), None
+    obs, _ = env.reset(seed=3)
+    for t in range(4):
+        _, state = tiny.policy.predict(obs, state, np.array([t == 0]), deterministic=True)
+        np.testing.assert_allclose(state.latents[0, 0], record.latents[t], rtol=1e-5, atol=1e-6)
+        obs, *_ = env.step(tiny.policy.unscale_action(record.actions[t : t + 1])[0])
+
+
+def test_record_episodes_is_seeded(tiny):
+    a = record_episodes(tiny, CountingImageEnv(EPISODE), 1, deterministic=False, seed=5)[0]
+    b = record_episodes(tiny, CountingImageEnv(EPISODE), 1, deterministic=False, seed=5)[0]
+    c = record_episodes(tiny, CountingImageEnv(EPISODE), 1, deterministic=False, seed=6)[0]
+    np.testing.assert_array_equal(a.actions, b.actions)
+    assert not np.allclose(a.actions, c.actions)
+
+
+def test_record_with_a_controller(tiny):
+    record = record_episodes(tiny, CountingImageEnv(EPISODE), 1, controller=lambda obs: np.array([0.5, -0.5]))[0]
+    np.testing.assert_allclose(record.actions, np.tile([0.5, -0.5], (EPISODE, 1)))
+
+
+# --- recall -------------------------------------------------------------------------
+def test_recall_shapes_dtypes(tiny, episodes):
+    out = recall(tiny, episodes, max_steps=5)
+    np.testing.assert_array_equal(out.steps_back, np.arange(6))
+    assert out.observations.shape == (2, 6, 1, 36, 36) and out.observations.dtype == np.uint8
+    assert out.prev_actions.shape == (2, 6, 2) and out.first_probs.shape == (2, 6)
+    assert out.latents.shape == (2, 6, 16) and out.latents.dtype == np.float32
+    assert out.valid.dtype == bool and out.decoder_calls == 6
+    np.testing.assert_array_equal(out.latents[:, 0], np.stack([e.latents[-1] for e in episodes]))
+    single = recall(tiny, episodes[0].latents[-1], max_steps=2)  # a [D] latent is a batch of one
+    assert single.observations.shape == (1, 3, 1, 36, 36)
+    assert np.abs(single.observations[0].astype(int) - out.observations[0, :3]).max() <= 1
+
+
+def test_recall_steps_walk_the_lag_1_head(tiny, episodes):
+    """Step by step, Z_{T-s-1} is the lag-1 head's prediction from Z_{T-s}, and O_{T-s} its decoding."""
+    out = recall(tiny, episodes[0], max_steps=3)
+    z = th.as_tensor(episodes[0].latents[-1:])
+    with th.no_grad():
+        for s in range(4):
+            decoded = tiny.policy.aerr.decode(z)
+            np.testing.assert_allclose(out.latents[0, s], z[0].numpy(), rtol=1e-5, atol=1e-6)
+            frame = decoded.observations["obs"][0].numpy() * 255  # rounding may differ by 1 across batch sizes
+            assert np.abs(out.observations[0, s].astype(np.float32) - frame).max() <= 1.0
+            z = decoded.lags[:, 0]
+
+
+def test_recall_jumps_use_few_decoder_calls(tiny, episodes):
+    assert hop_parent(37, (1, 2, 4, 8, 16, 32), jump=True) == (36, 1)
+    assert hop_parent(36, (1, 2, 4, 8, 16, 32), jump=True) == (32, 4)
+    assert hop_parent(32, (1, 2, 4, 8, 16, 32), jump=True) == (0, 32)
+    assert hop_parent(5, (1, 2, 4), jump=False) == (4, 1)
+    far = recall(tiny, episodes, steps_back=[0, 8, 16, 24], jump=True)
+    assert far.decoder_calls == 4  # 0 -> 8 -> 16 -> 24 with the lag-8 head
+    walked = recall(tiny, episodes, steps_back=[0, 8, 16, 24], jump=False)
+    assert walked.decoder_calls == 25
+    # Jump and step agree where the path is the same (s = 1 comes from the lag-1 head either way).
+    a, b = recall(tiny, episodes, 1, jump=True), recall(tiny, episodes, 1, jump=False)
+    np.testing.assert_array_equal(a.latents, b.latents)
+
+
+def test_recall_sampling_is_seeded(tiny, episodes):
+    a = recall(tiny, episodes, 4, sample=True, seed=1)
+    b = recall(tiny, episodes, 4, sample=True, seed=1)
+    c = recall(tiny, episodes, 4, sample=True, seed=2)
+    mean = recall(tiny, episodes, 4)
+    np.testing.assert_array_equal(a.latents, b.latents)
+    assert not np.allclose(a.latents[:, 1:], c.latents[:, 1:])
+    assert not np.allclose(a.latents[:, 1:], mean.latents[:, 1:])
+
+
+def test_recall_stops_at_a_decoded_first_step(tiny, episodes, monkeypatch):
+    aerr = tiny.policy.aerr
+    decode = aerr.decode
+
+    def first_at_two(z):  # the decoded first-step flag fires on the third latent of each walk
+        out = decode(z)
+        fire = th.full_like(out.first_logits, 10.0 if first_at_two.calls == 2 else -10.0)
+        first_at_two.calls += 1
+        return out._replace(first_logits=fire)
+
+    first_at_two.calls = 0
+    monkeypatch.setattr(aerr, "decode", first_at_two)
+    out = recall(tiny, episodes, 4)
+    np.testing.assert_array_equal(out.valid, np.tile([True, True, True, False, False], (2, 1)))
+
+
+# --- imagine ------------------------------------------------------------------------
+def test_imagine_shapes_and_seeding(tiny, episodes):
+    out = imagine(tiny, episodes, horizon=4, n_samples=3, actions="record", at=2)
+    assert out.observations.shape == (2, 3, 5, 1, 36, 36) and out.observations.dtype == np.uint8
+    assert out.latents.shape == (2, 3, 5, 16) and out.actions.shape == (2, 3, 4, 2)
+    np.testing.assert_array_equal(out.actions[1, 0], episodes[1].actions[2:6])
+    np.testing.assert_array_equal(
+        out.latents[:, :, 0], np.repeat(np.stack([e.latents[2] for e in episodes])[:, None], 3, 1)
+    )
+    again = imagine(tiny, episodes, horizon=4, n_samples=3, actions="record", at=2)
+    np.testing.assert_array_equal(out.latents, again.latents)
+    other = imagine(tiny, episodes, horizon=4, n_samples=3, actions="record", at=2, seed=1)
+    assert not np.allclose(out.latents[:, :, 1:], other.latents[:, :, 1:])
+    assert not np.allclose(out.latents[:, 0, 1:], out.latents[:, 1, 1:])  # samples differ
+    mean = imagine(tiny, episodes, horizon=4, n_samples=2, actions="record", sample=False)
+    np.testing.assert_array_equal(mean.latents[:, 0], mean.latents[:, 1])
+    free = imagine(tiny, None, horizon=3, n_samples=2, actions="policy", n_starts=2)
+    assert free.observations.shape == (2, 2, 4, 1, 36, 36)
+    given = imagine(tiny, episodes[0].latents[0], horizon=3, actions=np.zeros((3, 2)))
+    assert given.latents.shape == (1, 1, 4, 16)
+
+
+def test_imagine_follows_the_forward_prior(tiny, episodes):
+    out = imagine(tiny, episodes[0], horizon=2, actions="record", sample=False)
+    aerr = tiny.policy.aerr
+    with th.no_grad():
+        z = th.as_tensor(episodes[0].latents[:1])
+        for h in range(2):
+            z = aerr.forward_prior(z, th.ones(1), th.as_tensor(episodes[0].actions[h : h + 1])).mean
+            np.testing.assert_allclose(out.latents[0, 0, h + 1], z[0].numpy(), rtol=1e-5, atol=1e-6)
+
+
+def test_imagine_without_actions_in_the_papers_form():
+    model = make_model(forward_uses_action=False)
+    out = imagine(model, None, horizon=3, n_samples=2, actions=None)
+    assert out.observations.shape == (1, 2, 4, 1, 36, 36)
+
+
+# --- associate ----------------------------------------------------------------------
+def test_associate_shapes_seeding_and_channel_last(tiny, episodes):
+    frames = episodes[0].observations[:3]  # channel-first, as stored
+    out = associate(tiny, frames, n_samples=4)
+    assert out.latents.shape == (3, 4, 16) and out.mean.shape == (3, 16) and out.std.shape == (3, 16)
+    np.testing.assert_array_equal(out.latents, associate(tiny, frames, n_samples=4).latents)
+    assert not np.allclose(out.latents, associate(tiny, frames, n_samples=4, seed=9).latents)
+    channel_last = associate(tiny, np.moveaxis(frames, 1, -1), n_samples=4)
+    np.testing.assert_array_equal(out.latents, channel_last.latents)
+    one = associate(tiny, frames[0, :, :, :].transpose(1, 2, 0), n_samples=2, sample=False)
+    np.testing.assert_allclose(one.latents[0, 0], out.mean[0], rtol=1e-5, atol=1e-6)
+    back = recall(tiny, out.latents.reshape(-1, 16), max_steps=2)  # recall from the associated latents
+    assert back.observations.shape == (12, 3, 1, 36, 36)
+
+
+# --- clear errors --------------------------------------------------------------------
+def test_missing_priors_are_named(episodes):
+    no_forward = make_model(priors=("unconditional", "associative"))
+    with pytest.raises(ValueError, match="forward prior"):
+        imagine(no_forward, episodes[0], horizon=2, actions="record")
+    no_assoc = make_model(priors=("unconditional", "forward"))
+    with pytest.raises(ValueError, match="associative prior"):
+        associate(no_assoc, episodes[0].observations[:1])
+
+
+def test_wrong_shapes_name_both_shapes(tiny, episodes):
+    with pytest.raises(ValueError, match=r"\(30, 30, 1\).*\(1, 36, 36\).*\(36, 36, 1\)"):
+        associate(tiny, np.zeros((30, 30, 1), dtype=np.uint8))
+    with pytest.raises(ValueError, match=r"\(5, 2\).*\(3, 2\)"):
+        imagine(tiny, episodes[0].latents[0], horizon=3, actions=np.zeros((5, 2)))
+    with pytest.raises(ValueError, match=r"\(1, 7\).*16"):
+        recall(tiny, np.zeros((1, 7), dtype=np.float32))
+    with pytest.raises(ValueError, match="needs actions"):
+        imagine(tiny, episodes[0], horizon=2, actions=None)
+    with pytest.raises(TypeError, match="AERR model"):
+        recall(SAC("MlpPolicy", BitMemoryEnv(), device="cpu"), np.zeros(16))
