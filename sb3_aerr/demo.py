@@ -22,9 +22,8 @@ import time
 from sb3_aerr import train
 from sb3_aerr.memory import __main__ as memory_cli
 
-DEFAULT_CONFIG = os.path.join(
-    os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "zoo_configs", "aerr_sac_cpu.yml"
-)
+REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DEFAULT_CONFIG = os.path.join(REPO_ROOT, "zoo_configs", "aerr_sac_cpu.yml")
 
 
 def main(argv: list[str] | None = None) -> None:
