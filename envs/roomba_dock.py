@@ -60,7 +60,7 @@ def reward_terms(
     success: bool,
     in_contact: bool,
     reward_mode: str = "shaped",
-    gamma: float = 0.99,
+    gamma: float = 1.0,
     step_cost: float = 0.05,
     success_bonus: float = 10.0,
     contact_cost: float = 0.1,
@@ -78,7 +78,7 @@ def reward_terms(
     :param success: whether the step docked
     :param in_contact: whether a wall or an obstacle touches the robot after the step
     :param reward_mode: ``"shaped"`` or ``"sparse"``
-    :param gamma: discount of the shaping term (match the learner's)
+    :param gamma: discount of the shaping term
     :param step_cost: cost of each step
     :param success_bonus: bonus for docking
     :param contact_cost: cost of a step that ends in contact
@@ -145,8 +145,16 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
       docking) minus ``contact_cost`` (0.1) for a step that ends touching a wall or obstacle, where
       ``phi(s) = -potential_scale * (d + heading_weight * max(0, 1 - d / heading_radius) * |e|)``
       (defaults 10 per metre, 0.3 m per radian and 1 m). Driving straight at the dock at full speed
-      earns about ``0.3 - (1 - gamma) * phi``; a reward of this size keeps SAC's entropy bonus from
-      drowning the shaping.
+      earns about 0.3 a step; a reward of this size keeps SAC's entropy bonus from drowning the shaping.
+
+      ``gamma`` defaults to 1, which makes the shaping telescope to ``phi(s_T) - phi(s_0)`` over an
+      episode. With the learner's discount (``gamma=0.99``) the shaping is exactly potential-based for
+      that learner, but each step then also pays ``(1 - gamma) * |phi(s')|``, up to 0.5 a step far from
+      the dock: standing still far away outearns going round an obstacle, and the docking margin that
+      remains is only the discounted bonus. Measured with stock SAC on ``RoombaDockState-v0`` (seed 0,
+      10 evaluation episodes): ``gamma=0.99`` docked in 40/0/50/60/70/70% after 5k..30k steps,
+      ``gamma=1`` in 40/10/30/90/90/100%. For a ``gamma = 0.99`` learner, ``gamma=1`` equals
+      potential-based shaping plus a cost of ``0.01 * |phi(s')|`` a step, which also favours docking.
 
     **Dock guidance.** Like a real dock's contacts and beams, with ``dock_guidance=True`` (default) the dock
     pulls a robot in once it is within ``guidance_radius`` (0.2 m) of the docked position and within
@@ -189,7 +197,7 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
     :param dock_guidance: whether the dock pulls a nearby, roughly aligned robot in
     :param guidance_radius: distance to the docked position within which guidance acts (m)
     :param guidance_angle_deg: heading error within which guidance acts (degrees)
-    :param gamma: discount used by the shaping term (use the learner's)
+    :param gamma: discount of the shaping term ``gamma * phi(s') - phi(s)``; 1 by default, see Rewards
     :param step_cost: cost of each step
     :param success_bonus: bonus for docking
     :param contact_cost: cost of a step ending in contact with a wall or obstacle (shaped only)
@@ -218,7 +226,7 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
         dock_guidance: bool = True,
         guidance_radius: float = 0.2,
         guidance_angle_deg: float = 45.0,
-        gamma: float = 0.99,
+        gamma: float = 1.0,
         step_cost: float = 0.05,
         success_bonus: float = 10.0,
         contact_cost: float = 0.1,

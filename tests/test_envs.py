@@ -188,7 +188,7 @@ def test_reward_terms_function() -> None:
 
 
 def test_rewards_on_constructed_poses() -> None:
-    env = make_base(max_obstacles=0)
+    env = make_base(max_obstacles=0, gamma=0.99)
     env.reset(seed=2)
     x0, y0, e0 = -0.6, 0.1, 0.3
     env.set_robot_pose(*env.dock_frame_to_world(x0, y0, e0))
@@ -221,13 +221,29 @@ def test_rewards_on_constructed_poses() -> None:
     env.close()
 
 
+def test_default_shaping_telescopes() -> None:
+    env = make_base(max_obstacles=0)
+    assert env.gamma == 1.0
+    env.reset(seed=2)
+    env.set_robot_pose(*env.dock_frame_to_world(-0.8, 0.0, 0.0))
+    phi0 = env._phi
+    _, reward, _, _, info = env.step(np.zeros(2, np.float32))
+    assert info["reward_terms"]["progress"] == 0.0 and float(reward) == pytest.approx(-0.05)
+    total = 0.0
+    for _ in range(10):  # straight at the dock, 3 cm a step, outside the guidance funnel
+        _, _, _, _, info = env.step(np.array([1.0, 0.0], np.float32))
+        total += info["reward_terms"]["progress"]
+    assert total == pytest.approx(env._phi - phi0) and total == pytest.approx(10.0 * 0.3, abs=1e-5)
+    env.close()
+
+
 def test_sparse_reward_and_contact_cost() -> None:
     sparse = make_base(reward_mode="sparse", max_obstacles=0)
     sparse.reset(seed=2)
     _, reward, _, _, _ = sparse.step(np.array([1.0, 0.0], np.float32))
     assert float(reward) == pytest.approx(-0.05)
     sparse.close()
-    env = make_base(max_obstacles=0)
+    env = make_base(max_obstacles=0, gamma=0.99)
     env.reset(seed=2)
     half = env.layout.width / 2
     # Facing the +x wall, 1 cm from it, well away from the dock.

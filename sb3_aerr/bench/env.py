@@ -12,6 +12,7 @@ episodes at a few checkpoints. This is the learnability reference of the pixel a
 from __future__ import annotations
 
 import argparse
+import ast
 import csv
 import math
 import os
@@ -103,6 +104,7 @@ def learn_state_curve(
     eval_seed: int = 10_000,
     env_kwargs: dict[str, Any] | None = None,
     verbose: bool = True,
+    save_path: str | None = None,
 ) -> list[dict[str, float]]:
     """Train stock ``SAC("MlpPolicy")`` (default hyperparameters) on ``RoombaDockState-v0``; evaluate as it learns.
 
@@ -117,6 +119,7 @@ def learn_state_curve(
     :param eval_seed: seed of the first evaluation episode
     :param env_kwargs: extra keyword arguments of the env
     :param verbose: print each checkpoint
+    :param save_path: where to save the trained model (``None``: nowhere)
     :return: one dict per checkpoint: ``steps``, ``success_rate``, ``mean_time_to_dock`` (evaluation),
         ``train_success_rate`` (last 20 training episodes), ``train_episodes`` and ``wall_s``
     """
@@ -164,6 +167,8 @@ def learn_state_curve(
             return True
 
     model.learn(total_steps, callback=_Eval())
+    if save_path:
+        model.save(save_path)
     train_env.close()
     eval_env.close()
     if csv_path:
@@ -190,9 +195,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--n-eval", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="bench_out/state_curve.csv", help="CSV of the learning curve")
+    parser.add_argument("--save", default=None, help="save the trained SAC model here")
+    parser.add_argument(
+        "--env-kwargs", default="{}", help="env kwargs as a Python dict literal, e.g. \"{'gamma': 1.0}\""
+    )
     args = parser.parse_args(argv)
     if args.learn_state:
-        learn_state_curve(args.total_steps, args.eval_every, args.n_eval, args.seed, args.out)
+        kwargs = ast.literal_eval(args.env_kwargs)
+        learn_state_curve(
+            args.total_steps, args.eval_every, args.n_eval, args.seed, args.out, env_kwargs=kwargs, save_path=args.save
+        )
         return
     print(f"{'variant':22s} {'steps/s':>8s} {'step ms':>8s} {'render ms':>9s} {'phys ms':>8s} {'bound ms':>8s} ratio")
     for env_id in ("RoombaDock-v0", "RoombaDock64-v0", "RoombaDockState-v0"):
