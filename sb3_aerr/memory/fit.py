@@ -148,7 +148,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--policy-kwargs", default=None, help="JSON, merged over SMALL_IMAGE_KWARGS")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", required=True, help="model path (.zip)")
-    parser.add_argument("--save-buffer", action="store_true")
+    parser.add_argument("--save-buffer", action="store_true", help="save the collected buffer (OUT_buffer.pkl)")
+    parser.add_argument("--buffer", default=None, help="train on a saved buffer instead of collecting")
     args = parser.parse_args(argv)
     th.set_num_threads(1)
     import envs  # noqa: F401 - registers the env ids
@@ -172,9 +173,13 @@ def main(argv: list[str] | None = None) -> None:
     model.set_logger(configure(folder, ["csv", "tensorboard"]))
     start = time.perf_counter()
     controller = ScriptedDockingController() if args.controller == "scripted" else None
-    episodes = collect(model, env, args.steps, controller, args.action_noise, args.seed)
-    print(f"collected {args.steps} steps in {episodes} episodes in {time.perf_counter() - start:.0f} s", flush=True)
-    if args.save_buffer:  # the observations, for the references of the memory metrics
+    if args.buffer:  # reuse collected data (its stored latents get refreshed by the updates)
+        model.load_replay_buffer(args.buffer)
+        print(f"loaded {model.replay_buffer.size()} steps from {args.buffer}", flush=True)
+    else:
+        episodes = collect(model, env, args.steps, controller, args.action_noise, args.seed)
+        print(f"collected {args.steps} steps in {episodes} episodes in {time.perf_counter() - start:.0f} s", flush=True)
+    if args.save_buffer and not args.buffer:  # the observations, for the references of the memory metrics
         model.save_replay_buffer(os.path.splitext(args.out)[0] + "_buffer.pkl")
     steps = fit(model, args.minutes, args.batch_size, log=lambda line: print(line, flush=True), save_path=args.out)
     model.save(args.out)

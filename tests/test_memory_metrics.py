@@ -1,0 +1,145 @@
+"""
+Memory metrics (issue 4) on a small AERR model trained inside the test on a tiny deterministic
+image env: recall beats both trivial references, imagination with the true actions beats "the
+last frame stays", associated latents are closer than random ones; and the CLI and callback.
+"""
+
+import json
+import os
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from sb3_aerr import SAC, AERRPolicy
+from sb3_aerr.bench.tasks import CountingImageEnv
+from sb3_aerr.memory import MemoryLogCallback, associate_errors, imagine_errors, recall_errors, record_episodes
+from sb3_aerr.memory.__main__ import main as memory_main
+from sb3_aerr.memory.figures import imagine_strip, recall_strip
+from sb3_aerr.memory.imagine import imagine
+from sb3_aerr.memory.recall import recall
+
+EPISODE = 10
+GRADIENT_STEPS = 1500
+
+
+class WideBarEnv(CountingImageEnv):
+    """CountingImageEnv with a 6 px bar: a small conv decoder leaves the mean-frame plateau sooner."""
+
+    def _obs(self) -> np.ndarray:
+        image = np.full((36, 36, 1), 30, dtype=np.uint8)
+        column = (self.offset + 2 * self.t) % 36
+        image[:, column : column + 6] = 220
+        return image
+
+
+def train_model() -> SAC:
+    """AERR on 40 random-action episodes, trained by the AERR loss alone (about 1 minute on one core)."""
+    n_steps = 40 * EPISODE
+    model = SAC(
+        AERRPolicy,
+        DummyVecEnv([lambda: WideBarEnv(EPISODE)]),
+        learning_starts=n_steps + 1,  # warm-up only: random actions fill the buffer
+        buffer_size=n_steps + 40,
+        learning_rate=3e-3,
+        policy_kwargs=dict(
+            latent_dim=32,
+            lags=(1, 2, 4, 8),
+            features_extractor_kwargs=dict(features_dim=64, channels=(8, 16, 16, 16)),
+            image_channels=(8, 16, 16, 16),
+            encoder_net_arch=[64],
+            decoder_net_arch=[64],
+            prior_net_arch=[64],
+            net_arch=[8],
+            lag_loss_weight=0.1,
+        ),
+        seed=1,
+        device="cpu",
+    )
+    model.learn(n_steps)
+    for _ in range(GRADIENT_STEPS // 250):
+        model.train(gradient_steps=250, batch_size=64)
+    return model
+
+
+@pytest.fixture(scope="module")
+def trained():
+    th.set_num_threads(1)
+    return train_model()
+
+
+@pytest.fixture(scope="module")
+def held_out(trained):
+    return record_episodes(trained, WideBarEnv(EPISODE), n_episodes=8, seed=100)
+
+
+def test_recall_beats_both_references(trained, held_out):
+    for jump in (False, True):
+        table = recall_errors(trained, held_out, max_steps_back=EPISODE - 1, jump=jump)
+        assert table["steps_back"] == list(range(EPISODE))
+        mse, mean_frame, current = (np.array(table[k]) for k in ("mse", "mse_mean_frame", "mse_current_frame"))
+        assert np.all(mse < mean_frame), (jump, mse, mean_frame)
+        assert np.all(mse[1:] < current[1:]), (jump, mse, current)  # s = 0: the current frame is the truth
+        assert np.all(np.array(table["psnr"]) > np.array(table["psnr_mean_frame"]))
+    assert table["first_prob"][-1] > 0.5 > max(table["first_prob"][:-1])  # the episode start is recalled
+
+
+def test_imagine_with_true_actions_beats_the_last_frame(trained, held_out):
+    table = imagine_errors(trained, held_out, horizon=4, stride=2)
+    assert table["k"] == [0, 1, 2, 3, 4]
+    for k in (1, 2, 3):
+        assert table["mse"][k] < table["mse_last_frame"][k], table
+        assert table["mse_sampled"][k] < table["mse_last_frame"][k], table
+
+
+def test_associated_latents_are_closer_than_random_ones(trained, held_out):
+    out = associate_errors(trained, held_out, n_samples=4, stride=2, max_steps_back=4)
+    assert out["distance_mean"] < out["distance_sampled"] < out["distance_random"], out
+    recall_table = out["recall"]
+    assert np.all(np.array(recall_table["mse_associated"][:2]) < np.array(recall_table["mse_mean_frame"][:2]))
+
+
+def test_strips(trained, held_out):
+    recollection = recall(trained, held_out[:2], EPISODE - 1)
+    strip = recall_strip(held_out[0], recollection, scale=2)
+    assert strip.dtype == np.uint8 and strip.shape == (2 * (72 + 2) + 2, EPISODE * (72 + 2) + 2, 3)
+    imagined = imagine(trained, held_out[0], 4, n_samples=2, actions="record")
+    strip = imagine_strip(imagined, true_frames=held_out[0].observations[:5], scale=1)
+    assert strip.shape == (3 * 38 + 2, 5 * 38 + 2, 3)
+
+
+def test_callback_logs_strips_and_scalars(trained, tmp_path):
+    trained.set_logger(configure(str(tmp_path), ["tensorboard"]))
+    callback = MemoryLogCallback(WideBarEnv(EPISODE), every_n_steps=1, n_episodes=1, max_steps_back=4, horizon=3)
+    callback.init_callback(trained)
+    tables = callback.log_memory()
+    values = trained.logger.name_to_value
+    assert values["memory/recall_mse_4"] == pytest.approx(tables["recall"]["mse"][4])
+    assert "memory/imagine_mse_3" in values and "memory/last_frame_mse_1" in values
+    trained.logger.dump(0)
+    assert any(name.startswith("events.out.tfevents") for name in os.listdir(tmp_path))
+
+
+def test_cli_writes_figures_and_metrics(trained, tmp_path):
+    if "WideBar-v0" not in gym.registry:
+        gym.register("WideBar-v0", entry_point=lambda **kw: WideBarEnv(EPISODE))
+    path = str(tmp_path / "model.zip")
+    trained.save(path)
+    out = tmp_path / "out"
+    memory_main(
+        ["--model", path, "--env", "WideBar-v0", "--episodes", "3", "--out", str(out), "--max-steps-back", "12"]
+        + ["--horizon", "4", "--strip-steps", "9"]
+    )
+    for name in ("recall_0.png", "recall_jump_1.png", "imagine_0.png", "imagine_free.png", "associate.png"):
+        assert (out / name).stat().st_size > 0, name
+    for name in ("recall_errors.png", "imagine_errors.png", "recall_errors.csv", "imagine_errors.csv"):
+        assert (out / name).stat().st_size > 0, name
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["recall"]["steps_back"] == list(range(EPISODE))
+    assert metrics["recall_summary"]["beats_mean_frame"]
+    assert {"distance_mean", "distance_random"} <= set(metrics["associate"])
+    header = (out / "recall_errors.csv").read_text().splitlines()[0]
+    assert header.startswith("steps_back,n,mse,psnr,mse_mean_frame")
