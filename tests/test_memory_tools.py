@@ -226,3 +226,24 @@ def test_wrong_shapes_name_both_shapes(tiny, episodes):
         imagine(tiny, episodes[0], horizon=2, actions=None)
     with pytest.raises(TypeError, match="AERR model"):
         recall(SAC("MlpPolicy", BitMemoryEnv(), device="cpu"), np.zeros(16))
+
+
+# --- fitting helpers ----------------------------------------------------------------
+def test_refresh_all_latents_matches_acting():
+    """After a full refresh, each stored mu_t is what the agent's memory computes along the stored episode."""
+    from sb3_aerr.memory.fit import refresh_all_latents
+
+    model = make_model(n_steps=2 * EPISODE)
+    buffer = model.replay_buffer
+    with th.no_grad():
+        for p in model.policy.aerr.posterior.parameters():  # a different encoder than the one that acted
+            p.add_(0.1)
+    refresh_all_latents(model)
+    policy, memory = model.policy, model.policy.initial_memory(1)
+    for row in range(2 * EPISODE):
+        if buffer.episode_steps[row, 0] == 0:
+            memory = policy.initial_memory(1)
+        obs = th.as_tensor(buffer.observations[""][row])
+        mu = policy.encode_step(obs, memory).detach().numpy()
+        np.testing.assert_allclose(buffer.latents[row, 0], mu[0], rtol=1e-4, atol=1e-5)
+        memory = policy.advance_memory(memory, mu, buffer.actions[row])

@@ -109,18 +109,25 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             imagined = imagine(model, records[i], horizon, n_samples=3, actions="record", seed=args.seed)
             true = image_part(records[i].observations)[: horizon + 1]
             save_png(imagine_strip(imagined, true_frames=true), os.path.join(args.out, f"imagine_{i}.png"))
-        actions: Any = "policy" if args.policy == "model" or not model.policy.aerr.forward_uses_action else None
-        if actions is None:  # the scripted data's actions: replay episode 0's
-            actions = records[0].actions[:horizon] if records[0].length >= horizon else "policy"
+        actions: Any = None  # the paper's p(Z_t | Z_{t-1}) needs none
+        if model.policy.aerr.forward_uses_action:  # the agent's actions, or a scripted episode's
+            actions = "policy" if args.policy == "model" else records[0].actions[:horizon]
         free = imagine(model, None, horizon, n_samples=4, actions=actions, seed=args.seed)
         save_png(imagine_strip(free), os.path.join(args.out, "imagine_free.png"))
     if "associative" in priors:
         metrics["associate"] = associate_errors(model, records, max_steps_back=min(16, args.max_steps_back))
-        query = image_part(records[0].observations)[records[0].length // 2]
+        middle = records[0].length // 2
+        query = image_part(records[0].observations)[middle]
         assoc = associate(model, query, n_samples=3, seed=args.seed)
         past = recall(model, assoc.latents[0], min(8, args.strip_steps))
-        future = imagine(model, assoc.latents[0], 8, actions="policy") if "forward" in priors else None
-        save_png(associate_figure(query, assoc, past, future), os.path.join(args.out, "associate.png"))
+        ahead = min(8, records[0].length - 1 - middle)
+        # imagined with the recorded actions that followed the query frame
+        future_actions = records[0].actions[middle : middle + ahead][None].repeat(3, axis=0)
+        future = imagine(model, assoc.latents[0], ahead, actions=future_actions) if "forward" in priors else None
+        frames = image_part(records[0].observations)
+        truth = (frames[max(0, middle - past.steps_back[-1]) : middle + 1], frames[middle + 1 : middle + 1 + ahead])
+        figure_path = os.path.join(args.out, "associate.png")
+        save_png(associate_figure(query, assoc, past, future, truth=truth), figure_path)
     metrics["seconds"] = time.perf_counter() - start
     with open(os.path.join(args.out, "metrics.json"), "w") as handle:
         json.dump(metrics, handle, indent=1, default=float)

@@ -144,6 +144,7 @@ def associate_figure(
     index: int = 0,
     max_samples: int = 3,
     scale: int = 2,
+    truth: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """
     The associative memory: for each latent sampled from ``p(Z | O)`` for the query frame (left
@@ -157,6 +158,8 @@ def associate_figure(
     :param index: which query of the association (for the row count only)
     :param max_samples: most rows
     :param scale: upscaling of each frame
+    :param truth: the true frames before (time order, ending at the query) and after the query,
+        drawn as a top row aligned with the samples
     """
     n = min(max_samples, association.latents.shape[1])
     past = image_part(recollection.observations)  # [N, S, C, H, W]
@@ -168,6 +171,13 @@ def associate_figure(
             future = image_part(imagination.observations)[j, 0]  # [H + 1, C, H, W]
             row += [None] + [future[h] for h in range(1, future.shape[0])]
         rows.append(row)
+    if truth is not None:
+        before, after = truth
+        n_past = past.shape[1]
+        top: list[np.ndarray | None] = [None, None] + [None] * (n_past - len(before)) + list(before)
+        if imagination is not None:
+            top += [None] + list(after)
+        rows.insert(0, top)
     return grid(rows, scale)
 
 

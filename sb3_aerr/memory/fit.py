@@ -100,6 +100,41 @@ def collect(
     return episode
 
 
+def refresh_all_latents(model: Any, batch_rows: int = 1) -> None:
+    """
+    Recompute every stored ``mu_t`` with the current encoder, walking the buffer in the order
+    the steps were added, so that each context holds latents already refreshed (for instance
+    after loading a buffer collected by an earlier encoder).
+
+    :param model: an AERR-SAC model with an :class:`~sb3_aerr.common.buffers.AERRReplayBuffer`
+    :param batch_rows: rows encoded together (1 is exact; more is faster but a row's context
+        then holds the older latents of the rows in the same batch)
+    """
+    policy = aerr_policy(model)
+    buffer = model.replay_buffer
+    size = buffer.size()
+    order = np.argsort(buffer.row_counter[:size])
+    envs = np.arange(buffer.n_envs)
+    policy.set_training_mode(False)
+    with th.no_grad():
+        for start in range(0, size, batch_rows):
+            rows = np.repeat(order[start : start + batch_rows], buffer.n_envs)
+            cols = np.tile(envs, len(rows) // buffer.n_envs)
+            context, mask, _ = buffer.context(rows, cols, 0)
+            obs = buffer.observations_at(rows, cols)
+            obs_tensor = buffer._obs_to_torch(obs)
+            firsts = th.as_tensor((buffer.episode_steps[rows, cols] == 0).astype(np.float32)).view(-1, 1)
+            mu = policy.aerr.encode(
+                obs_tensor,
+                buffer.to_torch(buffer.prev_actions[rows, cols]),
+                firsts.to(policy.device),
+                buffer.to_torch(context),
+                buffer.to_torch(mask.astype(np.float32)),
+            ).mean
+            buffer.latents[rows, cols] = mu.cpu().numpy()
+            buffer.latent_written_at[rows, cols] = buffer.n_adds - 1
+
+
 def fit(
     model: Any,
     minutes: float,
@@ -150,6 +185,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", required=True, help="model path (.zip)")
     parser.add_argument("--save-buffer", action="store_true", help="save the collected buffer (OUT_buffer.pkl)")
     parser.add_argument("--buffer", default=None, help="train on a saved buffer instead of collecting")
+    parser.add_argument("--resume", default=None, help="go on training this saved model (with --buffer)")
     args = parser.parse_args(argv)
     th.set_num_threads(1)
     import envs  # noqa: F401 - registers the env ids
@@ -159,16 +195,19 @@ def main(argv: list[str] | None = None) -> None:
 
     kwargs = {**SMALL_IMAGE_KWARGS, **(json.loads(args.policy_kwargs) if args.policy_kwargs else {})}
     env = gym.make(args.env)
-    model = SAC(
-        AERRPolicy,
-        env,
-        buffer_size=args.steps + 100,
-        learning_starts=0,
-        learning_rate=args.learning_rate,
-        policy_kwargs=kwargs,
-        seed=args.seed,
-        device="cpu",
-    )
+    if args.resume:  # go on training a saved model (its optimizer state included)
+        model = SAC.load(args.resume, env=env, device="cpu")
+    else:
+        model = SAC(
+            AERRPolicy,
+            env,
+            buffer_size=args.steps + 100,
+            learning_starts=0,
+            learning_rate=args.learning_rate,
+            policy_kwargs=kwargs,
+            seed=args.seed,
+            device="cpu",
+        )
     folder = os.path.splitext(args.out)[0] + "_log"
     model.set_logger(configure(folder, ["csv", "tensorboard"]))
     start = time.perf_counter()
@@ -179,10 +218,16 @@ def main(argv: list[str] | None = None) -> None:
     else:
         episodes = collect(model, env, args.steps, controller, args.action_noise, args.seed)
         print(f"collected {args.steps} steps in {episodes} episodes in {time.perf_counter() - start:.0f} s", flush=True)
+    if args.resume:
+        refresh_start = time.perf_counter()
+        refresh_all_latents(model)
+        print(f"refreshed all stored latents in {time.perf_counter() - refresh_start:.0f} s", flush=True)
     if args.save_buffer and not args.buffer:  # the observations, for the references of the memory metrics
         model.save_replay_buffer(os.path.splitext(args.out)[0] + "_buffer.pkl")
     steps = fit(model, args.minutes, args.batch_size, log=lambda line: print(line, flush=True), save_path=args.out)
     model.save(args.out)
+    if args.save_buffer:  # with its refreshed latents, to resume from
+        model.save_replay_buffer(os.path.splitext(args.out)[0] + "_buffer.pkl")
     print(f"trained {steps} gradient steps in {time.perf_counter() - start:.0f} s; saved {args.out}")
 
 
