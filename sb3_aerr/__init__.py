@@ -3,9 +3,9 @@
 import os
 
 from sb3_aerr.common.buffers import AERRReplayBuffer
-from sb3_aerr.sac import SAC, AERRPolicy
+from sb3_aerr.sac import SAC, AERRPolicy, SharedCnnSACPolicy
 
 with open(os.path.join(os.path.dirname(__file__), "version.txt")) as file_handler:
     __version__ = file_handler.read().strip()
 
-__all__ = ["SAC", "AERRPolicy", "AERRReplayBuffer", "__version__"]
+__all__ = ["SAC", "AERRPolicy", "AERRReplayBuffer", "SharedCnnSACPolicy", "__version__"]

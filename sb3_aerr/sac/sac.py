@@ -19,6 +19,7 @@ from sb3_aerr.common.buffers import AERRReplayBuffer
 from sb3_aerr.common.losses import aerr_loss, sac_actor_loss, sac_critic_loss
 from sb3_aerr.common.torch_layers import DEFAULT_LAGS, validate_aerr_config
 from sb3_aerr.common.type_aliases import AERRMemory
+from sb3_aerr.sac.baseline import SharedCnnSACPolicy
 from sb3_aerr.sac.policies import AERRPolicy
 
 SelfSAC = TypeVar("SelfSAC", bound="SAC")
@@ -32,14 +33,20 @@ class SAC(SB3SAC):
     recurrent memory per environment, stores the latent mean ``mu_t`` it acted on in an
     :class:`~sb3_aerr.common.buffers.AERRReplayBuffer`, and each gradient step trains the
     recurrent VAE on single time steps, refreshes the sampled latents in the buffer, and
-    trains SAC's actor and critic on the refreshed latents. With SB3's own policies it is
+    trains SAC's actor and critic on the refreshed latents. With SB3's own policies, and with
+    the paper's baseline :class:`~sb3_aerr.sac.baseline.SharedCnnSACPolicy` (alias
+    ``"SharedCnnPolicy"``: one CNN trained by the critic, detached for the actor), it is
     stock SAC. All constructor parameters are SB3's SAC's; AERR settings go in ``policy_kwargs``.
 
     Papers: "Auto-Encoding Recurrent Representations" (AERR) and Haarnoja et al., 2018 (SAC,
     https://arxiv.org/abs/1801.01290).
     """
 
-    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {**SB3SAC.policy_aliases, "AERRPolicy": AERRPolicy}
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        **SB3SAC.policy_aliases,
+        "AERRPolicy": AERRPolicy,
+        "SharedCnnPolicy": SharedCnnSACPolicy,
+    }
     policy: Any  # SACPolicy or AERRPolicy
     replay_buffer: Any
 
