@@ -71,6 +71,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         env_kwargs=env_kwargs,
     )
     lengths = [r.length for r in records]
+    side = image_part(records[0].observations).shape[-1]
+    scale = args.scale if args.scale is not None else (2 if side < 48 else 1)
     print(f"recorded {len(records)} episodes of {min(lengths)}-{max(lengths)} steps ({args.policy})", flush=True)
     metrics: dict[str, Any] = {
         "model": args.model,
@@ -94,11 +96,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     for i in range(min(args.strips, len(records))):
         steps = min(args.strip_steps, records[i].length - 1)
         save_png(
-            recall_strip(records[i], recall(model, records[i], steps), every=args.every),
+            recall_strip(records[i], recall(model, records[i], steps), every=args.every, scale=scale),
             os.path.join(args.out, f"recall_{i}.png"),
         )
         jumped = recall(model, records[i], steps, jump=True)
-        save_png(recall_strip(records[i], jumped, every=args.every), os.path.join(args.out, f"recall_jump_{i}.png"))
+        save_png(
+            recall_strip(records[i], jumped, every=args.every, scale=scale),
+            os.path.join(args.out, f"recall_jump_{i}.png"),
+        )
     if "forward" in priors:
         horizon = min(args.horizon, min(lengths) - 1)
         imagined_table = imagine_errors(model, records, horizon)
@@ -108,12 +113,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         for i in range(min(args.strips, len(records))):
             imagined = imagine(model, records[i], horizon, n_samples=3, actions="record", seed=args.seed)
             true = image_part(records[i].observations)[: horizon + 1]
-            save_png(imagine_strip(imagined, true_frames=true), os.path.join(args.out, f"imagine_{i}.png"))
+            save_png(imagine_strip(imagined, true_frames=true, scale=scale), os.path.join(args.out, f"imagine_{i}.png"))
         actions: Any = None  # the paper's p(Z_t | Z_{t-1}) needs none
         if model.policy.aerr.forward_uses_action:  # the agent's actions, or a scripted episode's
             actions = "policy" if args.policy == "model" else records[0].actions[:horizon]
         free = imagine(model, None, horizon, n_samples=4, actions=actions, seed=args.seed)
-        save_png(imagine_strip(free), os.path.join(args.out, "imagine_free.png"))
+        save_png(imagine_strip(free, scale=scale), os.path.join(args.out, "imagine_free.png"))
     if "associative" in priors:
         metrics["associate"] = associate_errors(model, records, max_steps_back=min(16, args.max_steps_back))
         middle = records[0].length // 2
@@ -127,7 +132,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         frames = image_part(records[0].observations)
         truth = (frames[max(0, middle - past.steps_back[-1]) : middle + 1], frames[middle + 1 : middle + 1 + ahead])
         figure_path = os.path.join(args.out, "associate.png")
-        save_png(associate_figure(query, assoc, past, future, truth=truth), figure_path)
+        save_png(associate_figure(query, assoc, past, future, scale=scale, truth=truth), figure_path)
     metrics["seconds"] = time.perf_counter() - start
     with open(os.path.join(args.out, "metrics.json"), "w") as handle:
         json.dump(metrics, handle, indent=1, default=float)
@@ -152,6 +157,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--strips", type=int, default=2, help="episodes drawn as strips")
     parser.add_argument("--strip-steps", type=int, default=32, help="steps back drawn in a strip")
     parser.add_argument("--every", type=int, default=1, help="draw one step in EVERY")
+    parser.add_argument("--scale", type=int, default=None, help="frame upscaling in strips (default: 2 below 48 px)")
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--device", default="cpu")
     args = parser.parse_args(argv)
