@@ -121,6 +121,11 @@ def test_callback_logs_strips_and_scalars(trained, tmp_path):
     assert "memory/imagine_mse_3" in values and "memory/last_frame_mse_1" in values
     trained.logger.dump(0)
     assert any(name.startswith("events.out.tfevents") for name in os.listdir(tmp_path))
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(tmp_path))
+    events.Reload()
+    assert {"memory/recall_strip", "memory/imagine_strip", "memory/recall_errors"} <= set(events.Tags()["images"])
 
 
 def test_cli_writes_figures_and_metrics(trained, tmp_path):
