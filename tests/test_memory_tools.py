@@ -247,3 +247,28 @@ def test_refresh_all_latents_matches_acting():
         mu = policy.encode_step(obs, memory).detach().numpy()
         np.testing.assert_allclose(buffer.latents[row, 0], mu[0], rtol=1e-4, atol=1e-5)
         memory = policy.advance_memory(memory, mu, buffer.actions[row])
+
+
+def test_encode_episode_reproduces_the_recorded_latents(tiny, episodes):
+    from sb3_aerr.memory import encode_episode
+
+    record = episodes[1]
+    again = encode_episode(tiny, np.moveaxis(record.observations, 1, -1), record.actions)  # channel-last frames
+    np.testing.assert_allclose(again.latents, record.latents, rtol=1e-4, atol=1e-5)
+    np.testing.assert_array_equal(again.observations, record.observations)
+
+
+def test_buffer_episodes_walk_the_rows_in_order():
+    from sb3_aerr.memory import buffer_episodes
+
+    model = make_model(n_steps=5 * EPISODE + 3)  # the last episode is incomplete
+    buffer = model.replay_buffer
+    records = buffer_episodes(model)
+    assert [r.length for r in records] == [EPISODE] * 5
+    np.testing.assert_array_equal(records[2].observations, buffer.observations[""][2 * EPISODE : 3 * EPISODE, 0])
+    np.testing.assert_array_equal(records[2].actions, buffer.actions[2 * EPISODE : 3 * EPISODE, 0])
+    stored = buffer_episodes(model, max_episodes=2, stored_latents=True)
+    assert len(stored) == 2
+    np.testing.assert_array_equal(stored[1].latents, buffer.latents[4 * EPISODE : 5 * EPISODE, 0])
+    # Recomputed latents follow the agent's memory along the stored episode (the buffer's came from acting).
+    np.testing.assert_allclose(records[4].latents, stored[1].latents, rtol=1e-4, atol=1e-5)

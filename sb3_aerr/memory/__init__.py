@@ -13,7 +13,7 @@ Memory tools of AERR (the paper's uses 2-4 and figures 1 and 5), on a trained AE
 
 from sb3_aerr.memory.associate import Association, associate
 from sb3_aerr.memory.callbacks import MemoryLogCallback
-from sb3_aerr.memory.episodes import EpisodeRecord, record_episodes
+from sb3_aerr.memory.episodes import EpisodeRecord, buffer_episodes, encode_episode, record_episodes
 from sb3_aerr.memory.imagine import Imagination, imagine
 from sb3_aerr.memory.metrics import associate_errors, imagine_errors, recall_errors
 from sb3_aerr.memory.recall import Recollection, hop_parent, recall
@@ -26,6 +26,8 @@ __all__ = [
     "Recollection",
     "associate",
     "associate_errors",
+    "buffer_episodes",
+    "encode_episode",
     "hop_parent",
     "imagine",
     "imagine_errors",

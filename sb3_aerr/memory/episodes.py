@@ -284,3 +284,84 @@ def as_latents(policy: AERRPolicy, source: Any, at: int) -> np.ndarray:
             f"latents have shape {latents.shape}, expected [batch, {policy.latent_dim}] (or [{policy.latent_dim}])"
         )
     return latents.astype(np.float32)
+
+
+def encode_episode(
+    model: Any, observations: Any, actions: np.ndarray, rewards: np.ndarray | None = None
+) -> EpisodeRecord:
+    """
+    Compute the agent's latents ``mu_t`` along a given episode (frames and scaled actions
+    from any source: a dataset, the replay buffer, another agent).
+
+    :param model: an AERR-SAC model (or its policy)
+    :param observations: ``O_0 .. O_{T-1}``, channel-first or channel-last (a dict for Dict spaces)
+    :param actions: ``A_0 .. A_{T-1}`` scaled to [-1, 1] ``[T, A]``
+    :param rewards: ``[T]`` (zeros if not given)
+    :return: the :class:`EpisodeRecord` with the recomputed latents
+    """
+    policy = aerr_policy(model)
+    parts = as_model_obs(policy, observations)
+    length = next(iter(parts.values())).shape[0]
+    actions = np.asarray(actions, dtype=np.float32).reshape(length, -1)
+    policy.set_training_mode(False)
+    memory = policy.initial_memory(1)
+    latents = np.zeros((length, policy.latent_dim), dtype=np.float32)
+    with th.no_grad():
+        for t in range(length):
+            step = {key: value[t : t + 1] for key, value in parts.items()}
+            mu = policy.encode_step(parts_to_tensor(policy, step), memory).cpu().numpy()  # [1, D]
+            latents[t] = mu[0]
+            memory = policy.advance_memory(memory, mu, actions[t : t + 1])
+    return EpisodeRecord(
+        observations=join_parts(policy, parts),
+        actions=actions,
+        latents=latents,
+        rewards=np.zeros(length, np.float32) if rewards is None else np.asarray(rewards, np.float32),
+    )
+
+
+def buffer_episodes(
+    model: Any, max_episodes: int | None = None, stored_latents: bool = False, newest: bool = True
+) -> list[EpisodeRecord]:
+    """
+    The complete episodes (first step to episode end) held in the model's replay buffer.
+
+    Rows are walked in the order they were added (the buffer's global row counter), so this
+    stays right after the circular buffer wrapped around.
+
+    :param model: an AERR-SAC model with an :class:`~sb3_aerr.common.buffers.AERRReplayBuffer`
+    :param max_episodes: most episodes returned (``None``: all)
+    :param stored_latents: keep the buffer's (refreshed) latents instead of recomputing them
+        with the current encoder along each episode
+    :param newest: with ``max_episodes``, the most recent episodes (otherwise the oldest)
+    """
+    buffer = model.replay_buffer
+    size = buffer.size()
+    order = np.argsort(buffer.row_counter[:size])  # rows in add order
+    episodes = []
+    for env in range(buffer.n_envs):
+        ids = buffer.episode_ids[order, env]
+        for episode_id in dict.fromkeys(ids.tolist()):
+            rows = order[ids == episode_id]
+            steps = buffer.episode_steps[rows, env]
+            complete = steps[0] == 0 and bool(buffer.episode_ends[rows[-1], env])
+            contiguous = np.all(np.diff(buffer.row_counter[rows]) == 1)
+            if complete and contiguous:
+                episodes.append((int(buffer.row_counter[rows[0]]), env, rows))
+    episodes.sort(key=lambda item: item[0])
+    if max_episodes is not None:
+        episodes = episodes[-max_episodes:] if newest else episodes[:max_episodes]
+    records = []
+    for _, env, rows in episodes:
+        obs = {key or OBS_KEY: array[rows, env] for key, array in buffer.observations.items()}
+        policy = aerr_policy(model)
+        observations = join_parts(policy, obs)
+        if stored_latents:
+            records.append(
+                EpisodeRecord(
+                    observations, buffer.actions[rows, env], buffer.latents[rows, env], buffer.rewards[rows, env]
+                )
+            )
+        else:
+            records.append(encode_episode(model, observations, buffer.actions[rows, env], buffer.rewards[rows, env]))
+    return records
