@@ -272,3 +272,16 @@ def test_buffer_episodes_walk_the_rows_in_order():
     np.testing.assert_array_equal(stored[1].latents, buffer.latents[4 * EPISODE : 5 * EPISODE, 0])
     # Recomputed latents follow the agent's memory along the stored episode (the buffer's came from acting).
     np.testing.assert_allclose(records[4].latents, stored[1].latents, rtol=1e-4, atol=1e-5)
+
+
+def test_imagine_with_a_policy_on_the_imagined_frames(tiny, episodes):
+    seen = []
+
+    def bright_left(frames):  # a policy on the decoded frames: steer by the bright side
+        seen.append(frames.shape)
+        left = frames[..., :18].mean(axis=(1, 2, 3)) > frames[..., 18:].mean(axis=(1, 2, 3))
+        return np.stack([np.where(left, 1.0, -1.0), np.zeros(len(frames))], axis=1)
+
+    out = imagine(tiny, episodes, horizon=3, n_samples=2, actions=bright_left)
+    assert seen == [(4, 1, 36, 36)] * 3
+    assert set(np.unique(out.actions[..., 0])) <= {-1.0, 1.0}

@@ -62,7 +62,9 @@ def imagine(
     :param horizon: number of imagined steps ``H``
     :param n_samples: rollouts per starting latent
     :param actions: ``[H, A]`` or ``[B, H, A]`` scaled actions ``A_t .. A_{t+H-1}``; ``"policy"``:
-        the agent's actor on each imagined latent; ``"record"``: the recorded actions after
+        the agent's actor on each imagined latent; a callable: another policy, given the decoded
+        observations of all rollouts (``[B * N, *obs_shape]``, uint8 frames for images) and
+        returning scaled actions ``[B * N, A]``; ``"record"``: the recorded actions after
         ``at`` (``start`` must be records); ``None``: no actions, only for a model whose forward
         prior is the paper's ``p(Z_{t+1} | Z_t)`` (``forward_uses_action=False``)
     :param sample: sample each ``Z_{t+1}`` from the prior (the paper); False follows its mean
@@ -80,6 +82,7 @@ def imagine(
     action_dim = aerr.action_dim
     policy.set_training_mode(False)
     use_policy = isinstance(actions, str) and actions == "policy"
+    observer = actions if callable(actions) else None  # a policy on the imagined observations
     if isinstance(actions, str) and actions == "record":
         records = [start] if isinstance(start, EpisodeRecord) else start
         if not isinstance(records, list | tuple) or not all(isinstance(r, EpisodeRecord) for r in records):
@@ -115,7 +118,7 @@ def imagine(
             batch = latents.shape[0]
             z = th.as_tensor(latents, device=device).repeat_interleave(n_samples, dim=0)  # [B * N, D]
         given: th.Tensor | None = None
-        if actions is not None and not use_policy:
+        if actions is not None and not use_policy and observer is None:
             array = np.asarray(actions, dtype=np.float32)
             if array.ndim == 2:
                 array = np.broadcast_to(array, (batch, *array.shape)).copy()
@@ -130,6 +133,10 @@ def imagine(
         for h in range(horizon):
             if use_policy:
                 action = policy.actor(z, deterministic=deterministic_actions)
+            elif observer is not None:
+                seen = join_parts(policy, decoded_to_numpy(policy, aerr.decode(z).observations))
+                chosen = np.asarray(observer(seen), dtype=np.float32).reshape(z.shape[0], action_dim)
+                action = th.as_tensor(np.clip(chosen, -1.0, 1.0), device=device)
             elif given is not None:
                 action = given[:, h]
             else:
