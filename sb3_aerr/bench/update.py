@@ -86,11 +86,11 @@ def median_time(fn: Callable[[], Any], repeats: int) -> float:
     return float(np.median(times))
 
 
-def interleaved(fns: dict[str, Callable[[], Any]], repeats: int) -> dict[str, float]:
+def interleaved(fns: dict[Any, Callable[[], Any]], repeats: int) -> dict[Any, float]:
     """Median seconds of each function, timed in alternation so that load changes hit all alike."""
     for fn in fns.values():  # warm-up
         fn()
-    times: dict[str, list[float]] = {name: [] for name in fns}
+    times: dict[Any, list[float]] = {name: [] for name in fns}
     for _ in range(repeats):
         for name, fn in fns.items():
             start = time.perf_counter()
@@ -161,12 +161,13 @@ def main(argv: list[str] | None = None) -> None:
 
     print("\n== update cost against the longest lag (batch 64): AERR (no BPTT) vs the same encoder by BPTT")
     lag_sets = {1: (1,), 32: (1, 2, 4, 8, 16, 32), 128: (1, 2, 4, 8, 16, 32, 64, 128)}
+    models = {horizon: aerr_model(max(n_fill, 2 * horizon + 10), lags=lags) for horizon, lags in lag_sets.items()}
+    update_times = interleaved({h: functools.partial(m.train, 1, 64) for h, m in models.items()}, args.repeats)
     for horizon, lags in lag_sets.items():
-        model = aerr_model(max(n_fill, 2 * horizon + 10), lags=lags)
-        aerr_t = median_time(functools.partial(model.train, 1, 64), args.repeats)
+        aerr_t = update_times[horizon]
         line = f"longest lag {horizon:4d} ({len(lags)} lags): AERR update {aerr_t * 1e3:7.1f} ms"
         if not args.skip_bptt:
-            bptt_t = median_time(bptt_step(model, horizon, 64), max(1, args.repeats // 3 if horizon > 32 else 3))
+            bptt_t = median_time(bptt_step(models[horizon], horizon, 64), 1 if horizon > 32 else 3)
             line += f"   BPTT over {horizon:4d} steps {bptt_t * 1e3:9.1f} ms  ({bptt_t / aerr_t:.1f}x)"
         print(line, flush=True)
 
