@@ -163,15 +163,17 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     th.set_num_threads(max(1, int(os.environ.get("OMP_NUM_THREADS", "1"))))
     metrics = run(args)
-    table = metrics["recall"]
-    print("steps_back   n  recall_mse  psnr  mean_frame_mse  current_frame_mse")
+    table, jump = metrics["recall"], metrics["recall_jump"]
+    print("steps_back   n  recall_mse  psnr  jump_mse  psnr  mean_frame_mse  current_frame_mse")
     for i, s in enumerate(table["steps_back"]):
         if s in (0, 1, 2, 4, 8, 16, 24, 32, 48, 64) or i == len(table["steps_back"]) - 1:
             print(
                 f"{s:10d} {table['n'][i]:3d} {table['mse'][i]:11.5f} {table['psnr'][i]:5.1f} "
+                f"{jump['mse'][i]:9.5f} {jump['psnr'][i]:5.1f} "
                 f"{table['mse_mean_frame'][i]:15.5f} {table['mse_current_frame'][i]:18.5f}"
             )
-    print("recall summary:", metrics["recall_summary"])
+    print("recall summary (step by step):", metrics["recall_summary"])
+    print("recall summary (lag jumps):   ", metrics["recall_jump_summary"])
     if "imagine" in metrics:
         print("imagine k-step mse:", np.round(metrics["imagine"]["mse"], 5).tolist())
         print("last frame stays:  ", np.round(metrics["imagine"]["mse_last_frame"], 5).tolist())
