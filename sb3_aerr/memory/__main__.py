@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     metrics["recall_jump"] = jump_table
     metrics["recall_summary"] = summarize_recall(table, 32)
     metrics["recall_jump_summary"] = summarize_recall(jump_table, 32)
-    figure = plot_recall_errors(table, f"recall error against steps back, {args.env}")
+    figure = plot_recall_errors(table, f"recall error against steps back, {args.env}", jump=jump_table)
     figure.savefig(os.path.join(args.out, "recall_errors.png"), dpi=100)
     for i in range(min(args.strips, len(records))):
         steps = min(args.strip_steps, records[i].length - 1)

@@ -188,8 +188,14 @@ def save_png(image: np.ndarray, path: str) -> None:
     imageio.imwrite(path, image)
 
 
-def plot_recall_errors(table: Table, title: str = "recall error against steps back") -> Any:
-    """A matplotlib figure: recall MSE and PSNR against steps back, with both references."""
+def plot_recall_errors(table: Table, title: str = "recall error against steps back", jump: Table | None = None) -> Any:
+    """
+    A matplotlib figure: recall MSE and PSNR against steps back, with both references.
+
+    :param table: :func:`~sb3_aerr.memory.metrics.recall_errors` (step by step)
+    :param title: the title
+    :param jump: the same with lag jumps, drawn as a second recall curve
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -204,8 +210,12 @@ def plot_recall_errors(table: Table, title: str = "recall error against steps ba
     ):
         ax_mse.plot(s, table["mse" + key], style, label=label, markersize=3)
         ax_psnr.plot(s, table["psnr" + key], style, label=label, markersize=3)
+        if jump is not None and key == "":
+            ax_mse.plot(jump["steps_back"], jump["mse"], "-^", label="recall, lag jumps", markersize=3)
+            ax_psnr.plot(jump["steps_back"], jump["psnr"], "-^", label="recall, lag jumps", markersize=3)
     ax_mse.set_yscale("log")
     ax_mse.set_xlabel("steps back s")
+    ax_mse.set_title("step by step: the lag-1 head; jumps: largest lags first", fontsize=9)
     ax_mse.set_ylabel("MSE of O_{T-s} (pixels in [0, 1])")
     ax_psnr.set_xlabel("steps back s")
     ax_psnr.set_ylabel("PSNR (dB)")
