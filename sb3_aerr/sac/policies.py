@@ -78,8 +78,8 @@ class AERRPolicy(SACPolicy):
         under another policy); False gives the paper's ``p(Z_t | Z_{t-1})``
     :param critic_trains_encoder: Let the critic's loss reach the encoder (SAC-AE / DrQ
         convention); by default SAC leaves the representation task-independent. The actor's
-        gradient never reaches it. Experimental: there is no target encoder, and on the
-        bit-memory task the critic loss diverged within about 1500 updates
+        gradient never reaches it. Experimental: on the bit-memory task the critic loss
+        diverged within about 1500 updates, with or without a Polyak-averaged target encoder
     :param encoder_net_arch: Hidden layers of the posterior MLP
     :param decoder_net_arch: Hidden layers of the decoder torso
     :param prior_net_arch: Hidden layers of the learned priors
