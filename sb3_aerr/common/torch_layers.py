@@ -16,6 +16,7 @@ from torch import nn
 
 from sb3_aerr.common.type_aliases import AERRDecoded, AERRForward, DiagGaussian, TensorObs
 
+DEFAULT_LATENT_DIM = 512  # the paper: "two vectors of length 512"
 DEFAULT_LAGS: tuple[int, ...] = (1, 2, 4, 8, 16, 32)
 PRIOR_NAMES: tuple[str, ...] = ("unconditional", "forward", "associative")
 LOG_STD_MIN, LOG_STD_MAX = -10.0, 2.0

@@ -13,7 +13,14 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.sac.policies import SACPolicy
 from torch import nn
 
-from sb3_aerr.common.torch_layers import DEFAULT_LAGS, PRIOR_NAMES, AERRCnnExtractor, AERRModel, validate_aerr_config
+from sb3_aerr.common.torch_layers import (
+    DEFAULT_LAGS,
+    DEFAULT_LATENT_DIM,
+    PRIOR_NAMES,
+    AERRCnnExtractor,
+    AERRModel,
+    validate_aerr_config,
+)
 from sb3_aerr.common.type_aliases import AERRMemory
 
 
@@ -21,6 +28,11 @@ def _check_weight(name: str, value: float) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
         raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
     return float(value)
+
+
+def _batch_size(observation: PyTorchObs) -> int:
+    """Number of observations in a (possibly Dict) batch."""
+    return next(iter(observation.values())).shape[0] if isinstance(observation, dict) else observation.shape[0]
 
 
 def resolve_betas(beta: float | Mapping[str, float], priors: Sequence[str]) -> dict[str, float]:
@@ -105,7 +117,7 @@ class AERRPolicy(SACPolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         n_critics: int = 2,
         share_features_extractor: bool = False,
-        latent_dim: int = 512,
+        latent_dim: int = DEFAULT_LATENT_DIM,
         lags: Sequence[int] = DEFAULT_LAGS,
         priors: Sequence[str] = PRIOR_NAMES,
         beta: float | Mapping[str, float] = 0.01,
@@ -306,7 +318,7 @@ class AERRPolicy(SACPolicy):
         if isinstance(observation, tuple) and len(observation) == 2 and isinstance(observation[1], dict):
             raise ValueError("predict() got an (obs, info) tuple: pass the observation alone (VecEnv API)")
         obs_tensor, vectorized = self.obs_to_tensor(observation)
-        n_envs = next(iter(obs_tensor.values())).shape[0] if isinstance(obs_tensor, dict) else obs_tensor.shape[0]
+        n_envs = _batch_size(obs_tensor)
         memory = self.initial_memory(n_envs) if state is None else self._check_memory(state, n_envs)  # type: ignore[arg-type]
         if episode_start is not None:
             memory = self.reset_memory(memory, episode_start)
@@ -322,5 +334,5 @@ class AERRPolicy(SACPolicy):
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         """Memoryless action: every observation is treated as the first of an episode."""
-        n_envs = next(iter(observation.values())).shape[0] if isinstance(observation, dict) else observation.shape[0]
+        n_envs = _batch_size(observation)
         return self.actor(self.encode_step(observation, self.initial_memory(n_envs)), deterministic)

@@ -17,7 +17,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_aerr.common.buffers import AERRReplayBuffer
 from sb3_aerr.common.losses import aerr_loss, sac_actor_loss, sac_critic_loss
-from sb3_aerr.common.torch_layers import DEFAULT_LAGS, validate_aerr_config
+from sb3_aerr.common.torch_layers import DEFAULT_LAGS, DEFAULT_LATENT_DIM, PRIOR_NAMES, validate_aerr_config
 from sb3_aerr.common.type_aliases import AERRMemory
 from sb3_aerr.sac.baseline import SharedCnnSACPolicy
 from sb3_aerr.sac.policies import AERRPolicy
@@ -65,8 +65,9 @@ class SAC(SB3SAC):
     def _setup_model(self) -> None:
         if self.uses_aerr:
             kwargs = self.policy_kwargs
+            latent_dim = kwargs.get("latent_dim", DEFAULT_LATENT_DIM)
             lags, _ = validate_aerr_config(
-                kwargs.get("latent_dim", 512), kwargs.get("lags", DEFAULT_LAGS), kwargs.get("priors", ())
+                latent_dim, kwargs.get("lags", DEFAULT_LAGS), kwargs.get("priors", PRIOR_NAMES)
             )
             if self.replay_buffer_class is None:
                 self.replay_buffer_class = AERRReplayBuffer  # type: ignore[assignment]
@@ -76,7 +77,7 @@ class SAC(SB3SAC):
                 )
             if self.n_steps != 1:
                 raise ValueError(f"AERR-SAC does not support n-step returns, got n_steps={self.n_steps}")
-            buffer_kwargs = {"latent_dim": kwargs.get("latent_dim", 512), "lags": lags}
+            buffer_kwargs = {"latent_dim": latent_dim, "lags": lags}
             for key, value in buffer_kwargs.items():
                 given = self.replay_buffer_kwargs.get(key, value)
                 if tuple(np.atleast_1d(given)) != tuple(np.atleast_1d(value)):
