@@ -10,9 +10,9 @@
 RoombaDock-v0:
   env_kwargs:
     image_size: 36             # [measured] the smallest the CNNs accept (SB3: at least 36 px a side)
-  n_timesteps: 50000           # [choice] ~1 h per run at the costs above with train_freq 2
+  n_timesteps: 100000          # [choice] what fits a 2-hour sitting on 2 cores (two runs in parallel)
   policy: AERRPolicy
-  buffer_size: 50000           # [choice] every step of the run
+  buffer_size: 100000          # [choice] every step of the run
   learning_starts: 1000        # [choice] 2 episodes of random actions
   batch_size: 32               # [measured] cost grows ~linearly with the batch on CPU
   learning_rate: !!float 3e-4  # [SB3]
@@ -20,6 +20,7 @@ RoombaDock-v0:
   tau: 0.005                   # [SB3]
   train_freq: 2                # [measured] one update every 2 steps halves the cost
   gradient_steps: 1
+  ent_coef: auto_0.1           # [SAC-AE, DrQ] initial temperature 0.1 (SB3: 1.0); see below
   policy_kwargs: "dict(
     latent_dim=64,
     lags=(1, 2, 4, 8, 16, 32),
@@ -36,3 +37,8 @@ RoombaDock-v0:
   )"
   # lags and priors as the paper [paper]; latent 64 (paper 512), MLPs of 128 (AERRPolicy default
   # 512), decoder filters halved, trunk features 128 (paper-scale 512): [measured] cost above.
+  # ent_coef: [measured] with SB3's initial temperature 1.0 and train_freq 2 the temperature was
+  # still 0.12 after 15k steps (it falls by about lr per update), so the entropy bonus outweighed
+  # the shaped reward for most of a CPU run; no pixel method docked by 27.5k steps. SAC-AE and
+  # DrQ start at 0.1. State-variant check (stock SAC, batch 32, train_freq 2, nets 128, 10 eval
+  # episodes): 1.0 start 0.0/0.5/0.4/0.2/0.1/0.1 at 5k..30k; 0.1 start 0.0/0.4/0.2/0.2/0.4/1.0.

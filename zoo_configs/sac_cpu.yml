@@ -5,9 +5,9 @@ RoombaDock-v0:
   env_kwargs:
     image_size: 36
   frame_stack: 4               # [choice] as zoo_configs/sac.yml
-  n_timesteps: 50000
+  n_timesteps: 100000
   policy: CnnPolicy
-  buffer_size: 50000           # obs and next_obs, 4 frames each: ~520 MB at 36 px
+  buffer_size: 100000          # obs and next_obs, 4 frames each: ~1 GB at 36 px
   learning_starts: 1000
   batch_size: 32
   learning_rate: !!float 3e-4
@@ -15,4 +15,5 @@ RoombaDock-v0:
   tau: 0.005
   train_freq: 2
   gradient_steps: 1
+  ent_coef: auto_0.1
   policy_kwargs: "dict(features_extractor_kwargs=dict(features_dim=128), net_arch=[128, 128])"

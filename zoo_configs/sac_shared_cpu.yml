@@ -4,9 +4,9 @@
 RoombaDock-v0:
   env_kwargs:
     image_size: 36
-  n_timesteps: 50000
+  n_timesteps: 100000
   policy: sb3_aerr.sac.baseline.SharedCnnSACPolicy
-  buffer_size: 50000
+  buffer_size: 100000
   learning_starts: 1000
   batch_size: 32
   learning_rate: !!float 3e-4
@@ -14,4 +14,5 @@ RoombaDock-v0:
   tau: 0.005
   train_freq: 2
   gradient_steps: 1
+  ent_coef: auto_0.1
   policy_kwargs: "dict(features_extractor_kwargs=dict(features_dim=128), net_arch=[128, 128])"
