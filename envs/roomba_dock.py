@@ -167,9 +167,11 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
     truncate after 500 steps (50 s). Collisions do not end an episode.
 
     **Info** (every ``reset`` and ``step``): ``is_success`` (bool), ``distance_to_dock`` (m),
-    ``heading_error`` (rad, signed, in ``[-pi, pi)``), ``sim_time`` (s since reset), ``collisions`` (number
-    of contact onsets with walls or obstacles so far), ``in_contact`` (bool); ``step`` adds
-    ``reward_terms`` (dict), and ``time_to_dock`` (s) only on the docking step.
+    ``heading_error`` (rad, signed, in ``[-pi, pi)``), ``dock_bearing`` (rad, the docked position's
+    bearing from the robot relative to its heading, in ``[-pi, pi)``), ``dock_in_view`` (bool: that bearing
+    is within half the camera's field of view; occlusion by obstacles is not checked), ``sim_time`` (s since
+    reset), ``collisions`` (number of contact onsets with walls or obstacles so far), ``in_contact`` (bool);
+    ``step`` adds ``reward_terms`` (dict), and ``time_to_dock`` (s) only on the docking step.
 
     **Registered ids** (``import envs``; 500-step time limit, 10 Hz):
 
@@ -312,6 +314,7 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
             self.observation_space = spaces.Box(self._state_low, self._state_high, dtype=np.float32)
 
         self._scene = DockScene(self.image_size, camera_fov_deg, int(render_size))
+        self._half_fov = math.radians(camera_fov_deg) / 2.0
         self._docked = (0.0, 0.0, 0.0)
         self._steps = 0
         self._collisions = 0
@@ -387,11 +390,20 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
         obs += s.range_readings(STATE_RAYS, STATE_RAY_RANGE)
         return np.clip(np.array(obs, dtype=np.float32), self._state_low, self._state_high)
 
+    def _dock_bearing(self) -> float:
+        """Bearing of the docked position seen from the robot, relative to its heading (rad)."""
+        s = self._scene
+        dx, dy, _ = self._docked
+        return wrap_angle(math.atan2(dy - s.y, dx - s.x) - s.yaw)
+
     def _info(self, distance: float, heading_error: float, success: bool) -> dict[str, Any]:
+        bearing = self._dock_bearing()
         return {
             "is_success": success,
             "distance_to_dock": distance,
             "heading_error": heading_error,
+            "dock_bearing": bearing,
+            "dock_in_view": bool(abs(bearing) <= self._half_fov),
             "sim_time": self.sim_time,
             "collisions": self._collisions,
             "in_contact": self._in_contact,

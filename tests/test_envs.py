@@ -271,11 +271,33 @@ def test_sparse_reward_and_contact_cost() -> None:
 def test_info_keys() -> None:
     env = gym.make("RoombaDockState-v0")
     _, info = env.reset(seed=0)
-    keys = {"is_success", "distance_to_dock", "heading_error", "sim_time", "collisions", "in_contact"}
+    keys = {"is_success", "distance_to_dock", "heading_error", "dock_bearing", "dock_in_view", "sim_time"}
+    keys |= {"collisions", "in_contact"}
     assert keys <= set(info) and info["is_success"] is False and info["sim_time"] == 0.0
     _, _, _, _, info = env.step(env.action_space.sample())
     assert keys | {"reward_terms"} <= set(info) and "time_to_dock" not in info
     assert info["sim_time"] == pytest.approx(0.1)
+    env.close()
+
+
+@pytest.mark.parametrize(
+    ("x", "y", "heading", "bearing", "in_view"),
+    [
+        (-1.0, 0.0, 0.0, 0.0, True),  # in front of the dock, facing it
+        (-1.0, 0.0, math.pi, -math.pi, False),  # facing away
+        (-1.0, 0.0, math.radians(30), math.radians(-30), True),  # inside the 37.5 degree half field of view
+        (-1.0, 0.0, math.radians(-45), math.radians(45), False),  # outside it
+        (0.0, -1.0, 0.0, math.pi / 2, False),  # beside the docked pose: the dock is to the left
+    ],
+)
+def test_dock_bearing_in_info(x: float, y: float, heading: float, bearing: float, in_view: bool) -> None:
+    env = make_base("RoombaDock-v0", max_obstacles=0)
+    env.reset(seed=0)
+    env.set_robot_pose(*env.dock_frame_to_world(x, y, heading))
+    info = env._info(*env._dock_error(), False)
+    assert math.isclose(math.cos(info["dock_bearing"]), math.cos(bearing), abs_tol=1e-6)
+    assert math.isclose(math.sin(info["dock_bearing"]), math.sin(bearing), abs_tol=1e-6)
+    assert info["dock_in_view"] is in_view
     env.close()
 
 

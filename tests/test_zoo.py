@@ -1,6 +1,7 @@
 """rl_zoo3 integration: configs, the train / enjoy / record_video wrappers, -optimize, errors."""
 
 import argparse
+import csv
 import os
 import subprocess
 import sys
@@ -295,3 +296,58 @@ def test_curves_summary_and_plot_from_csv(tmp_path: Path) -> None:
     text = curves.summary(loaded)
     assert "mean steps to 80% (mean curve): 3000" in text  # mean success 0.7 at ~2000, 0.9 at ~3000
     assert curves.plot(tmp_path).stat().st_size > 10_000
+
+
+def test_curves_train_resume_and_final_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from sb3_aerr.bench import curves
+
+    # learning_starts is 1000 in the CPU configs, so these steps only act: the run, its checkpoint,
+    # the resume and the final evaluation are what is tested, not learning.
+    common = ["--methods", "sac_shared", "--seeds", "0", "--eval-episodes", "1", "--out", str(tmp_path)]
+    curves.main([*common, "--steps", "300", "--eval-freq", "300"])
+    rows = curves.load_curves(tmp_path)["sac_shared"][0]
+    assert len(rows) == 1 and rows[0]["steps"] == 501  # stopped on the first step of episode 2
+    curves.main([*common, "--steps", "600", "--eval-freq", "300"])  # resumes from the checkpoint
+    rows = curves.load_curves(tmp_path)["sac_shared"][0]
+    # 501 counts the dropped first step of episode 2; episode 2 then runs steps 502-1001
+    assert [row["steps"] for row in rows] == [501, 1002] and rows[1]["wall_s"] > rows[0]["wall_s"]
+
+    curves.main([*common, "--final-eval", "3"])
+    with (tmp_path / "final_eval.csv").open() as f:
+        episodes = list(csv.DictReader(f))
+    assert [int(e["episode"]) for e in episodes] == [0, 1, 2]
+    assert {e["method"] for e in episodes} == {"sac_shared"} and {e["steps"] for e in episodes} == {"1002"}
+    for e in episodes:
+        assert e["start_in_view"] in ("True", "False") and 0.0 <= float(e["in_view_fraction"]) <= 1.0
+        assert e["docked"] == "False" and float(e["time_to_dock_capped"]) == pytest.approx(50.0)  # untrained
+    assert "dock out of view at start" in capsys.readouterr().out
+
+    with pytest.raises(FileNotFoundError, match="no checkpoint for aerr_sac seed 0"):
+        curves.main(["--methods", "aerr_sac", "--seeds", "0", "--out", str(tmp_path), "--final-eval", "1"])
+    with pytest.raises(SystemExit):
+        curves.main([*common, "--final-eval", "-1"])
+
+
+def test_curves_final_summary_splits_by_start_view(tmp_path: Path) -> None:
+    from sb3_aerr.bench import curves
+
+    path = tmp_path / "final_eval.csv"
+    episodes = [
+        ("aerr_sac", True, 10.0, "False"), ("aerr_sac", False, 50.0, "False"), ("aerr_sac", True, 5.0, "True"),
+        ("sac_shared", False, 50.0, "False"), ("sac_shared", True, 8.0, "True"),
+    ]  # fmt: skip
+    with path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, curves.EPISODE_FIELDS)
+        writer.writeheader()
+        for i, (method, docked, ttd, in_view) in enumerate(episodes):
+            writer.writerow(
+                {"method": method, "seed": 0, "steps": 100, "episode": i, "docked": docked,
+                 "time_to_dock_capped": ttd, "start_in_view": in_view, "in_view_fraction": 0.5, "reward": 0.0,
+                 "collisions": 0}
+            )  # fmt: skip
+    lines = curves.final_summary(path).splitlines()
+    aerr = next(line for line in lines if line.startswith("aerr_sac"))
+    shared = next(line for line in lines if line.startswith("sac_shared"))
+    assert "0.67" in aerr and "21.7" in aerr  # all: 2 of 3 docked, (10 + 50 + 5) / 3 s
+    assert "n=  2  0.50  30.0s" in aerr and "n=  1  1.00   5.0s" in aerr  # out of view / in view
+    assert "n=  1  0.00  50.0s" in shared and "n=  1  1.00   8.0s" in shared

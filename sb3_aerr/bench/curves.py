@@ -24,6 +24,11 @@ one row is appended to ``OUT/METHOD/seedS/evals.csv``. Training always stops on 
 of a new episode, so that a checkpoint never holds half an episode; a run started again
 continues from its checkpoint (rows past it are dropped). Tensorboard logs go to ``OUT/tb``.
 
+``--final-eval N`` instead loads each run's last checkpoint and plays ``N`` deterministic
+episodes on the same rooms for every method (``OUT/final_eval.csv``, one row per episode), split
+by where the dock was at the first step: inside the camera's field of view or outside it (the
+env's ``info["dock_in_view"]``), which is where memory should matter.
+
 Measures per evaluation: ``success_rate``; ``time_to_dock`` (s, mean over docked episodes);
 ``time_to_dock_capped`` (s, mean over all episodes, an episode that does not dock counting its
 full duration, i.e. the 50 s time limit): the figure plots the latter, so that a method which
@@ -119,10 +124,11 @@ def _read_rows(path: Path) -> list[dict[str, Any]]:
         ]
 
 
-def _write_rows(path: Path, rows: list[dict[str, Any]]) -> None:
+def _write_rows(path: Path, rows: list[dict[str, Any]], fields: Sequence[str] = tuple(FIELDS)) -> None:
+    """Write ``rows`` as CSV through a temporary file, so that an interrupted write keeps the old file."""
     tmp = path.with_suffix(".tmp")
     with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, FIELDS)
+        writer = csv.DictWriter(f, fields)
         writer.writeheader()
         writer.writerows(rows)
     os.replace(tmp, path)
@@ -200,6 +206,106 @@ def evaluate(model: BaseAlgorithm, env: VecEnv, n_episodes: int) -> dict[str, fl
         "time_to_dock_capped": float(np.mean(capped)),
         "mean_reward": float(np.mean(rewards)),
     }
+
+
+EPISODE_FIELDS = [
+    "method",
+    "seed",
+    "steps",
+    "episode",
+    "docked",
+    "time_to_dock_capped",
+    "start_in_view",
+    "in_view_fraction",
+    "reward",
+    "collisions",
+]
+
+
+def evaluate_episodes(model: BaseAlgorithm, env: VecEnv, n_episodes: int) -> list[dict[str, Any]]:
+    """
+    Deterministic episodes, one record each: docked, capped time to dock, whether the dock was in the
+    camera's field of view at the first step (``info["dock_in_view"]``) and for which fraction of steps.
+
+    :param model: the agent
+    :param env: a one-environment VecEnv, seeded by the caller
+    :param n_episodes: number of episodes
+    :return: one dict per episode
+    """
+    records: list[dict[str, Any]] = []
+    in_view: list[bool] = []
+
+    def on_step(locals_: dict[str, Any], _globals: dict[str, Any]) -> None:
+        info = locals_["info"]
+        in_view.append(bool(info.get("dock_in_view", False)))
+        if locals_["done"]:
+            t = episode_time_to_dock(info)
+            records.append(
+                {
+                    "episode": len(records),
+                    "docked": t is not None,
+                    "time_to_dock_capped": t if t is not None else float(info.get("sim_time", math.nan)),
+                    "start_in_view": in_view[0],
+                    "in_view_fraction": float(np.mean(in_view)),
+                    "collisions": int(info.get("collisions", 0)),
+                }
+            )
+            in_view.clear()
+
+    rewards, _ = evaluate_policy(
+        model, env, n_eval_episodes=n_episodes, deterministic=True, callback=on_step, return_episode_rewards=True
+    )
+    assert isinstance(rewards, list)
+    for record, reward in zip(records, rewards, strict=True):
+        record["reward"] = float(reward)
+    return records
+
+
+def final_evaluation(args: argparse.Namespace) -> Path:
+    """Play ``args.final_eval`` episodes with each run's last checkpoint; write ``OUT/final_eval.csv``."""
+    path = args.out / "final_eval.csv"
+    rows: list[dict[str, Any]] = []
+    for method in args.methods:
+        for seed in args.seeds:
+            if not (args.out / method / f"seed{seed}" / "model.zip").is_file():
+                raise FileNotFoundError(f"no checkpoint for {method} seed {seed} under {args.out}")
+            run = make_run(method, seed, args.out, args.scale, args.env, args.device)
+            run.eval_env.seed(args.final_eval_seed)  # the same rooms for every method and seed
+            for record in evaluate_episodes(run.model, run.eval_env, args.final_eval):
+                rows.append({"method": method, "seed": seed, "steps": run.steps, **record})
+            run.eval_env.close()
+            assert run.model.env is not None
+            run.model.env.close()
+    _write_rows(path, rows, EPISODE_FIELDS)
+    return path
+
+
+def final_summary(path: Path) -> str:
+    """Success and capped time to dock per method (mean over seeds' episodes), split by the start view."""
+    with path.open() as f:
+        rows = list(csv.DictReader(f))
+    lines = [
+        f"{'method':15s} {'episodes':>8s} {'success':>7s} {'ttd_s':>6s} | {'dock out of view at start':>27s} | "
+        f"{'in view at start':>18s}"
+    ]
+    for method in dict.fromkeys(r["method"] for r in rows):
+        mine = [r for r in rows if r["method"] == method]
+
+        def stats(subset: list[dict[str, str]]) -> str:
+            if not subset:
+                return "   n/a"
+            docked = np.mean([r["docked"] == "True" for r in subset])
+            ttd = np.mean([float(r["time_to_dock_capped"]) for r in subset])
+            return f"n={len(subset):3d} {docked:5.2f} {ttd:5.1f}s"
+
+        out_view = [r for r in mine if r["start_in_view"] == "False"]
+        in_view = [r for r in mine if r["start_in_view"] == "True"]
+        docked = np.mean([r["docked"] == "True" for r in mine])
+        ttd = np.mean([float(r["time_to_dock_capped"]) for r in mine])
+        lines.append(
+            f"{method:15s} {len(mine):8d} {docked:7.2f} {ttd:6.1f} | {stats(out_view):>27s} | {stats(in_view):>18s}"
+        )
+    return "\n".join(lines)
 
 
 def advance(run: Run, target: int, eval_episodes: int) -> None:
@@ -345,10 +451,21 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--device", default="auto")
     parser.add_argument("--plot", action="store_true", help="only write the figure and print the summary")
+    parser.add_argument(
+        "--final-eval", type=int, default=0, metavar="N", help="only play N episodes with each last checkpoint"
+    )
+    parser.add_argument("--final-eval-seed", type=int, default=123, help="seed of the final evaluation's rooms")
     args = parser.parse_args(argv)
+    if args.final_eval < 0:
+        parser.error(f"--final-eval must be a positive number of episodes, got {args.final_eval}")
 
     import envs  # noqa: F401  (registers RoombaDock-v0)
 
+    if args.final_eval:
+        path = final_evaluation(args)
+        print(final_summary(path))
+        print(f"episodes: {path}")
+        return
     if not args.plot:
         train(args)
     curves = load_curves(args.out)
