@@ -147,11 +147,27 @@ def test_predict_resets_memory_at_episode_start():
         (dict(priors=("unconditional", "lateral")), "unknown prior"),
         (dict(beta=-1.0), "beta"),
         (dict(obs_loss_weight=float("nan")), "obs_loss_weight"),
+        (dict(latent_bound=0.0), "latent_bound"),
+        (dict(latent_bound=float("inf")), "latent_bound"),
     ],
 )
 def test_bad_policy_kwargs(policy_kwargs, match):
     with pytest.raises(ValueError, match=match):
         tiny_model(BitMemoryEnv(), policy_kwargs)
+
+
+def test_latent_bound_keeps_posterior_means_inside(tmp_path):
+    model = tiny_model(BitMemoryEnv(episode_length=10), dict(latent_bound=0.5), learning_starts=30)
+    posterior = model.policy.aerr.posterior
+    inputs = 100.0 * th.randn(64, posterior.net[0].in_features)
+    raw_mean = posterior.net(inputs)[:, : posterior.latent_dim]
+    mean = posterior(inputs).mean
+    th.testing.assert_close(mean, 0.5 * th.tanh(raw_mean / 0.5))
+    assert mean.abs().max() <= 0.5 and raw_mean.abs().max() > 1.0  # the bound acted (float32 tanh reaches 1)
+    model.learn(80)
+    assert np.abs(model.replay_buffer.latents).max() <= 0.5  # what acting and refreshing stored
+    model.save(tmp_path / "bounded")
+    assert SAC.load(tmp_path / "bounded", device="cpu").policy.aerr.latent_bound == 0.5
 
 
 def test_bad_env_and_buffer():

@@ -34,6 +34,8 @@ RoombaDock-v0:
     image_channels=(16, 32, 32, 32),
     features_extractor_kwargs=dict(features_dim=128),
     net_arch=[128, 128],
+    latent_bound=3.0,
+    aerr_learning_rate=1e-3,
   )"
   # lags and priors as the paper [paper]; latent 64 (paper 512), MLPs of 128 (AERRPolicy default
   # 512), decoder filters halved, trunk features 128 (paper-scale 512): [measured] cost above.
@@ -42,3 +44,10 @@ RoombaDock-v0:
   # the shaped reward for most of a CPU run; no pixel method docked by 27.5k steps. SAC-AE and
   # DrQ start at 0.1. State-variant check (stock SAC, batch 32, train_freq 2, nets 128, 10 eval
   # episodes): 1.0 start 0.0/0.5/0.4/0.2/0.1/0.1 at 5k..30k; 0.1 start 0.0/0.4/0.2/0.2/0.4/1.0.
+  # latent_bound and aerr_learning_rate: [measured] 3000 AERR updates of a fresh model on a fixed
+  # 20k-step RoombaDock buffer (its stored latents from another encoder): unbounded, the context
+  # latents grew update after update (recon_lags 80 -> 2092, recon_obs 17 -> 16); with the posterior
+  # mean bounded by 3 tanh(m / 3), recon_lags 62 -> 50 and recon_obs 17 -> 7.8; with lr 1e-3 as
+  # well (SAC-AE's encoder/decoder rate), recon_lags 51 -> 19 and recon_obs 13.5 -> 6.0. Unbounded
+  # at lr 1e-3 it overflowed. A live unbounded run showed the same growth early (latent norm 26 and
+  # recon_lags 130 at 5k steps) before settling.

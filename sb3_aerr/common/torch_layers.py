@@ -6,6 +6,7 @@ A_{t-1}, first_t)``, lags ``K``, context ``C_t = (Z_{t-k} for k in K)``. All Gau
 diagonal.
 """
 
+import math
 from collections.abc import Sequence
 
 import torch as th
@@ -223,17 +224,27 @@ class GaussianHead(nn.Module):
     :param net_arch: hidden layer sizes
     :param latent_dim: size of ``Z``
     :param activation_fn: activation between hidden layers
+    :param mean_bound: if given, the mean is ``b * tanh(m / b)``: within ``(-b, b)`` and close to ``m``
+        for ``|m|`` well below ``b``
     """
 
     def __init__(
-        self, input_dim: int, net_arch: Sequence[int], latent_dim: int, activation_fn: type[nn.Module] = nn.ReLU
+        self,
+        input_dim: int,
+        net_arch: Sequence[int],
+        latent_dim: int,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        mean_bound: float | None = None,
     ) -> None:
         super().__init__()
         self.net = nn.Sequential(*create_mlp(input_dim, 2 * latent_dim, list(net_arch), activation_fn))
         self.latent_dim = latent_dim
+        self.mean_bound = mean_bound
 
     def forward(self, inputs: th.Tensor) -> DiagGaussian:
         mean, log_std = self.net(inputs).split(self.latent_dim, dim=-1)  # [B, D] each
+        if self.mean_bound is not None:
+            mean = self.mean_bound * th.tanh(mean / self.mean_bound)
         return DiagGaussian(mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX))
 
 
@@ -263,6 +274,7 @@ class AERRModel(nn.Module):
     :param normalize_images: divide images by 255 (SB3 convention)
     :param image_channels: filters of the image decoder's transposed convs
     :param activation_fn: activation of the MLPs
+    :param latent_bound: bound of the posterior mean (``None``: unbounded); see ``AERRPolicy``
     """
 
     def __init__(
@@ -280,9 +292,13 @@ class AERRModel(nn.Module):
         normalize_images: bool = True,
         image_channels: Sequence[int] = (32, 64, 64, 64),
         activation_fn: type[nn.Module] = nn.ReLU,
+        latent_bound: float | None = None,
     ) -> None:
         super().__init__()
         lags, priors = validate_aerr_config(latent_dim, lags, priors)
+        if latent_bound is not None and not (latent_bound > 0 and math.isfinite(latent_bound)):
+            raise ValueError(f"latent_bound must be a positive number or None, got {latent_bound!r}")
+        self.latent_bound = latent_bound
         self.observation_space = observation_space
         self.latent_dim = latent_dim
         self.lags = lags
@@ -296,7 +312,7 @@ class AERRModel(nn.Module):
         features_dim = features_extractor.features_dim
         # q(Z_t | O_t, A_{t-1}, first_t, Z_{t-k} for k in K)
         posterior_in = features_dim + self.action_dim + 1 + n_lags * latent_dim + n_lags
-        self.posterior = GaussianHead(posterior_in, encoder_net_arch, latent_dim, activation_fn)
+        self.posterior = GaussianHead(posterior_in, encoder_net_arch, latent_dim, activation_fn, latent_bound)
         # p(X_t, C_t | Z_t): a torso, then one head per part
         self.decoder_torso = nn.Sequential(*create_mlp(latent_dim, -1, list(decoder_net_arch), activation_fn, True))
         hidden = decoder_net_arch[-1] if decoder_net_arch else latent_dim

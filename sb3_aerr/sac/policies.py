@@ -97,6 +97,9 @@ class AERRPolicy(SACPolicy):
     :param prior_net_arch: Hidden layers of the learned priors
     :param image_channels: Filters of the image decoder's transposed convs
     :param aerr_learning_rate: Learning rate of the VAE; ``None`` follows ``lr_schedule``
+    :param latent_bound: Bound ``b`` of the posterior mean, ``mu = b * tanh(m / b)``; ``None`` leaves it
+        unbounded. Refreshed latents are written back and read again as context and lag targets,
+        and nothing but the KL terms limits their scale, so they can grow update after update
     """
 
     def __init__(
@@ -132,6 +135,7 @@ class AERRPolicy(SACPolicy):
         prior_net_arch: Sequence[int] = (512,),
         image_channels: Sequence[int] = (32, 64, 64, 64),
         aerr_learning_rate: float | None = None,
+        latent_bound: float | None = None,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"AERRPolicy needs a continuous Box action space, got {action_space}")
@@ -201,6 +205,7 @@ class AERRPolicy(SACPolicy):
             prior_net_arch=tuple(prior_net_arch),
             image_channels=tuple(image_channels),
             aerr_learning_rate=aerr_learning_rate,
+            latent_bound=latent_bound,
         )
         self.latent_dim = latent_dim
         self.lags = lags
@@ -220,6 +225,7 @@ class AERRPolicy(SACPolicy):
             forward_uses_action=forward_uses_action,
             normalize_images=normalize_images,
             image_channels=image_channels,
+            latent_bound=latent_bound,
         )
         lr = aerr_learning_rate if aerr_learning_rate is not None else lr_schedule(1)
         self.aerr_optimizer = self.optimizer_class(self.aerr.parameters(), lr=lr, **self.optimizer_kwargs)  # type: ignore[call-arg]
