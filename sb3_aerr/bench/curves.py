@@ -411,23 +411,26 @@ def summary(curves: dict[str, dict[int, list[dict[str, Any]]]]) -> str:
 
 
 def plot(out: Path) -> Path:
-    """Write ``OUT/figure6.png``: time to dock and success rate against steps, mean and min-max."""
+    """Write ``OUT/figure6.png``: time to dock, success rate and return against steps, mean and min-max."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     curves = load_curves(out)
-    fig, (ax_time, ax_success) = plt.subplots(1, 2, figsize=(11, 4))
+    fig, (ax_time, ax_success, ax_return) = plt.subplots(1, 3, figsize=(16, 4))
     for method, seeds in curves.items():
         label = f"{LABELS.get(method, method)} ({len(seeds)} seeds)"
-        for ax, key in ((ax_time, "time_to_dock_capped"), (ax_success, "success_rate")):
+        for ax, key in ((ax_time, "time_to_dock_capped"), (ax_success, "success_rate"), (ax_return, "mean_reward")):
             steps, values = _on_grid(seeds, key)
             (line,) = ax.plot(steps, values.mean(axis=0), marker="o", ms=3, label=label)
             ax.fill_between(steps, values.min(axis=0), values.max(axis=0), color=line.get_color(), alpha=0.2)
-    ax_time.set(xlabel="environment steps", ylabel="time to dock (s; failures count 50 s)", title="Time to dock")
+    ax_time.set(
+        xlabel="environment steps", ylabel="time to dock (s; failures count 50 s)", title="Time to dock", ylim=(0, 52)
+    )
     ax_success.set(xlabel="environment steps", ylabel="docking success rate", title="Success", ylim=(-0.05, 1.05))
-    for ax in (ax_time, ax_success):
+    ax_return.set(xlabel="environment steps", ylabel="episode return (shaped)", title="Evaluation return")
+    for ax in (ax_time, ax_success, ax_return):
         ax.grid(alpha=0.3)
     ax_success.legend(fontsize=8)
     fig.suptitle("RoombaDock-v0: AERR-SAC and SAC baselines (mean, min-max over seeds)")
