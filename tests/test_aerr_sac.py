@@ -157,17 +157,21 @@ def test_bad_policy_kwargs(policy_kwargs, match):
 
 
 def test_latent_bound_keeps_posterior_means_inside(tmp_path):
-    model = tiny_model(BitMemoryEnv(episode_length=10), dict(latent_bound=0.5), learning_starts=30)
+    bound = 0.02  # below what this tiny model's unbounded means reach (checked on its twin below)
+    model = tiny_model(BitMemoryEnv(episode_length=10), dict(latent_bound=bound), learning_starts=30)
     posterior = model.policy.aerr.posterior
     inputs = 100.0 * th.randn(64, posterior.net[0].in_features)
     raw_mean = posterior.net(inputs)[:, : posterior.latent_dim]
     mean = posterior(inputs).mean
-    th.testing.assert_close(mean, 0.5 * th.tanh(raw_mean / 0.5))
-    assert mean.abs().max() <= 0.5 and raw_mean.abs().max() > 1.0  # the bound acted (float32 tanh reaches 1)
+    th.testing.assert_close(mean, bound * th.tanh(raw_mean / bound))
+    assert mean.abs().max() <= bound and raw_mean.abs().max() > 1.0  # the bound acted (float32 tanh reaches 1)
     model.learn(80)
-    assert np.abs(model.replay_buffer.latents).max() <= 0.5  # what acting and refreshing stored
+    assert np.abs(model.replay_buffer.latents).max() <= bound  # what acting and refreshing stored
+    twin = tiny_model(BitMemoryEnv(episode_length=10), learning_starts=30)
+    twin.learn(80)
+    assert np.abs(twin.replay_buffer.latents).max() > bound
     model.save(tmp_path / "bounded")
-    assert SAC.load(tmp_path / "bounded", device="cpu").policy.aerr.latent_bound == 0.5
+    assert SAC.load(tmp_path / "bounded", device="cpu").policy.aerr.latent_bound == bound
 
 
 def test_bad_env_and_buffer():

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import optuna
 import pytest
@@ -312,20 +313,33 @@ def test_curves_train_resume_and_final_eval(tmp_path: Path, capsys: pytest.Captu
     # 501 counts the dropped first step of episode 2; episode 2 then runs steps 502-1001
     assert [row["steps"] for row in rows] == [501, 1002] and rows[1]["wall_s"] > rows[0]["wall_s"]
 
-    curves.main([*common, "--final-eval", "3"])
+    n_folders = len(list((tmp_path / "sac_shared" / "seed0" / "zoo").rglob("RoombaDock-v0_*")))
+    curves.main([*common, "--final-eval", "3", "--final-eval-seed", "6"])
     with (tmp_path / "final_eval.csv").open() as f:
         episodes = list(csv.DictReader(f))
     assert [int(e["episode"]) for e in episodes] == [0, 1, 2]
     assert {e["method"] for e in episodes} == {"sac_shared"} and {e["steps"] for e in episodes} == {"1002"}
+    # The start flags are the resets' own: a plain env's rooms for seed 6, then unseeded (in view: no, yes, no).
+    plain = gym.make("RoombaDock-v0", image_size=36)
+    starts = [
+        plain.reset(seed=6)[1]["dock_in_view"],
+        plain.reset()[1]["dock_in_view"],
+        plain.reset()[1]["dock_in_view"],
+    ]
+    plain.close()
+    assert [e["start_in_view"] for e in episodes] == [str(flag) for flag in starts]
     for e in episodes:
-        assert e["start_in_view"] in ("True", "False") and 0.0 <= float(e["in_view_fraction"]) <= 1.0
+        assert 0.0 <= float(e["in_view_fraction"]) <= 1.0 and float(e["reward"]) < 0.0
         assert e["docked"] == "False" and float(e["time_to_dock_capped"]) == pytest.approx(50.0)  # untrained
     assert "dock out of view at start" in capsys.readouterr().out
+    assert len(list((tmp_path / "sac_shared" / "seed0" / "zoo").rglob("RoombaDock-v0_*"))) == n_folders
 
     with pytest.raises(FileNotFoundError, match="no checkpoint for aerr_sac seed 0"):
         curves.main(["--methods", "aerr_sac", "--seeds", "0", "--out", str(tmp_path), "--final-eval", "1"])
     with pytest.raises(SystemExit):
         curves.main([*common, "--final-eval", "-1"])
+    with pytest.raises(SystemExit):
+        curves.main([*common, "--final-eval", "1", "--plot"])
 
 
 def test_curves_final_summary_splits_by_start_view(tmp_path: Path) -> None:

@@ -40,7 +40,7 @@ RoombaDock-v0:
   # lags and priors as the paper [paper]; latent 64 (paper 512), MLPs of 128 (AERRPolicy default
   # 512), decoder filters halved, trunk features 128 (paper-scale 512): [measured] cost above.
   # ent_coef: [measured] with SB3's initial temperature 1.0 and train_freq 2 the temperature was
-  # still 0.12 after 15k steps (it falls by about lr per update), so the entropy bonus outweighed
+  # still 0.12 after 15k steps (its log falls by about lr per update), so the entropy bonus outweighed
   # the shaped reward for most of a CPU run; no pixel method docked by 27.5k steps. SAC-AE and
   # DrQ start at 0.1. State-variant check (stock SAC, batch 32, train_freq 2, nets 128, 10 eval
   # episodes): 1.0 start 0.0/0.5/0.4/0.2/0.1/0.1 at 5k..30k; 0.1 start 0.0/0.4/0.2/0.2/0.4/1.0.
@@ -51,3 +51,5 @@ RoombaDock-v0:
   # well (SAC-AE's encoder/decoder rate), recon_lags 51 -> 19 and recon_obs 13.5 -> 6.0. Unbounded
   # at lr 1e-3 it overflowed. A live unbounded run showed the same growth early (latent norm 26 and
   # recon_lags 130 at 5k steps) before settling.
+  # A checkpoint keeps the policy_kwargs it was saved with: rl_zoo3 drops the config's on resume, so
+  # runs started before latent_bound was added continue unbounded.

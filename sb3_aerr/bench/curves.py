@@ -26,8 +26,9 @@ continues from its checkpoint (rows past it are dropped). Tensorboard logs go to
 
 ``--final-eval N`` instead loads each run's last checkpoint and plays ``N`` deterministic
 episodes on the same rooms for every method (``OUT/final_eval.csv``, one row per episode), split
-by where the dock was at the first step: inside the camera's field of view or outside it (the
-env's ``info["dock_in_view"]``), which is where memory should matter.
+by where the dock was at the start: roughly ahead or not (the env's ``info["dock_in_view"]``: the
+docked position's bearing within half the camera's field of view, ignoring occlusion and the
+dock's width). Episodes that start with the dock out of view are where memory should matter.
 
 Measures per evaluation: ``success_rate``; ``time_to_dock`` (s, mean over docked episodes);
 ``time_to_dock_capped`` (s, mean over all episodes, an episode that does not dock counting its
@@ -39,6 +40,7 @@ import argparse
 import csv
 import math
 import os
+import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -46,6 +48,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import rl_zoo3.utils
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
@@ -224,59 +227,104 @@ EPISODE_FIELDS = [
 
 def evaluate_episodes(model: BaseAlgorithm, env: VecEnv, n_episodes: int) -> list[dict[str, Any]]:
     """
-    Deterministic episodes, one record each: docked, capped time to dock, whether the dock was in the
-    camera's field of view at the first step (``info["dock_in_view"]``) and for which fraction of steps.
+    Deterministic episodes, one record each: docked, capped time to dock, return, whether the dock was
+    in the camera's field of view at the start (the reset's ``info["dock_in_view"]``) and in which
+    fraction of the observations the agent acted on.
 
     :param model: the agent
-    :param env: a one-environment VecEnv, seeded by the caller
+    :param env: a one-environment VecEnv over a ``RoombaDock`` env, seeded by the caller
     :param n_episodes: number of episodes
-    :return: one dict per episode
+    :return: one dict per episode, in the order played
     """
+    if env.num_envs != 1:
+        raise ValueError(f"evaluate_episodes needs a one-environment VecEnv, got {env.num_envs} envs")
     records: list[dict[str, Any]] = []
-    in_view: list[bool] = []
+    in_view: list[bool] = []  # dock_in_view of each observation acted on in this episode
+    base_env = env.unwrapped  # wrappers (frame stack, transpose) keep no reset_infos of their own
 
     def on_step(locals_: dict[str, Any], _globals: dict[str, Any]) -> None:
+        # SB3 calls this after each step: the reset info (this episode's start, from the reset or the
+        # previous episode's auto-reset) has to be read from the VecEnv.
+        if not in_view:
+            in_view.append(bool(base_env.reset_infos[0].get("dock_in_view", False)))
         info = locals_["info"]
-        in_view.append(bool(info.get("dock_in_view", False)))
-        if locals_["done"]:
-            t = episode_time_to_dock(info)
-            records.append(
-                {
-                    "episode": len(records),
-                    "docked": t is not None,
-                    "time_to_dock_capped": t if t is not None else float(info.get("sim_time", math.nan)),
-                    "start_in_view": in_view[0],
-                    "in_view_fraction": float(np.mean(in_view)),
-                    "collisions": int(info.get("collisions", 0)),
-                }
-            )
-            in_view.clear()
+        if not locals_["done"]:
+            in_view.append(bool(info.get("dock_in_view", False)))
+            return
+        if locals_["is_monitor_wrapped"] and "episode" not in info:
+            return  # evaluate_policy does not count this end either (an inner wrapper's reset)
+        t = episode_time_to_dock(info)
+        reward = info["episode"]["r"] if "episode" in info else locals_["current_rewards"][0]
+        records.append(
+            {
+                "episode": len(records),
+                "docked": t is not None,
+                "time_to_dock_capped": t if t is not None else float(info.get("sim_time", math.nan)),
+                "start_in_view": in_view[0],
+                "in_view_fraction": float(np.mean(in_view)),
+                "reward": float(reward),
+                "collisions": int(info.get("collisions", 0)),
+            }
+        )
+        in_view.clear()
 
-    rewards, _ = evaluate_policy(
-        model, env, n_eval_episodes=n_episodes, deterministic=True, callback=on_step, return_episode_rewards=True
-    )
-    assert isinstance(rewards, list)
-    for record, reward in zip(records, rewards, strict=True):
-        record["reward"] = float(reward)
+    evaluate_policy(model, env, n_eval_episodes=n_episodes, deterministic=True, callback=on_step)
     return records
+
+
+def load_for_evaluation(
+    method: str, seed: int, out: Path, scale: str, env_id: str, device: str
+) -> tuple[BaseAlgorithm, VecEnv]:
+    """
+    A run's last checkpoint and an evaluation env built as in training, without its replay buffer
+    (1 GB for the frame-stack baseline at 100k steps) and without a new zoo log folder.
+
+    :return: the model and a one-environment evaluation VecEnv
+    """
+    algo, stem = METHODS[method]
+    checkpoint = out / method / f"seed{seed}" / "model.zip"
+    zoo.register()
+    with tempfile.TemporaryDirectory() as log_folder:
+        manager = zoo.ZooExperimentManager(
+            argparse.Namespace(env_kwargs=None, method=method, seed=seed),
+            algo,
+            env_id,
+            log_folder,
+            eval_freq=-1,
+            config=str(ROOT / "zoo_configs" / f"{stem}{'_cpu' if scale == 'cpu' else ''}.yml"),
+            seed=seed,
+            verbose=0,
+            device=device,
+        )
+        # rl_zoo3's own set-up steps up to the env (frame stack, wrappers, env kwargs), no model
+        unprocessed, _ = manager.read_hyperparameters()
+        _, manager.env_wrapper, _, manager.vec_env_wrapper = manager._preprocess_hyperparams(unprocessed)
+        eval_env = manager.create_envs(1, eval_env=True)
+    model = rl_zoo3.utils.ALGOS[algo].load(checkpoint, env=eval_env, device=device)
+    return model, eval_env
 
 
 def final_evaluation(args: argparse.Namespace) -> Path:
     """Play ``args.final_eval`` episodes with each run's last checkpoint; write ``OUT/final_eval.csv``."""
+    missing = [
+        f"{method} seed {seed}"
+        for method in args.methods
+        for seed in args.seeds
+        if not (args.out / method / f"seed{seed}" / "model.zip").is_file()
+    ]
+    if missing:
+        raise FileNotFoundError(f"no checkpoint for {', '.join(missing)} under {args.out}")
     path = args.out / "final_eval.csv"
     rows: list[dict[str, Any]] = []
     for method in args.methods:
         for seed in args.seeds:
-            if not (args.out / method / f"seed{seed}" / "model.zip").is_file():
-                raise FileNotFoundError(f"no checkpoint for {method} seed {seed} under {args.out}")
-            run = make_run(method, seed, args.out, args.scale, args.env, args.device)
-            run.eval_env.seed(args.final_eval_seed)  # the same rooms for every method and seed
-            for record in evaluate_episodes(run.model, run.eval_env, args.final_eval):
-                rows.append({"method": method, "seed": seed, "steps": run.steps, **record})
-            run.eval_env.close()
-            assert run.model.env is not None
-            run.model.env.close()
-    _write_rows(path, rows, EPISODE_FIELDS)
+            model, eval_env = load_for_evaluation(method, seed, args.out, args.scale, args.env, args.device)
+            eval_env.seed(args.final_eval_seed)  # the same rooms for every method and seed
+            for record in evaluate_episodes(model, eval_env, args.final_eval):
+                rows.append({"method": method, "seed": seed, "steps": model.num_timesteps, **record})
+            eval_env.close()
+            _write_rows(path, rows, EPISODE_FIELDS)  # after each run: an interruption keeps what was played
+            print(f"{method} seed {seed}: {args.final_eval} episodes played", flush=True)
     return path
 
 
@@ -460,7 +508,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--final-eval-seed", type=int, default=123, help="seed of the final evaluation's rooms")
     args = parser.parse_args(argv)
     if args.final_eval < 0:
-        parser.error(f"--final-eval must be a positive number of episodes, got {args.final_eval}")
+        parser.error(f"--final-eval must be a number of episodes (0: off), got {args.final_eval}")
+    if args.final_eval and args.plot:
+        parser.error("--final-eval and --plot are separate runs: give one of them")
 
     import envs  # noqa: F401  (registers RoombaDock-v0)
 

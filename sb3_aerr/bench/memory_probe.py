@@ -5,7 +5,7 @@ Only the first observation of each episode of :class:`~sb3_aerr.bench.tasks.BitM
 carries a random bit. After training the representation alone (AERR updates on a fixed
 buffer of random-action episodes), a linear probe reads the bit back from ``mu_t`` at
 ``t = delay``. Run ``python -m sb3_aerr.bench memory_probe`` to compare the default AERR with
-refresh off and with ``lags=(1,)``.
+refresh off, with ``lags=(1,)`` and with the posterior mean bounded (``--variants`` picks).
 """
 
 import argparse
@@ -100,18 +100,23 @@ def probe_accuracy(
     return accuracy
 
 
+VARIANTS: dict[str, dict[str, Any]] = {
+    "untrained encoder": dict(gradient_steps=0),
+    "aerr (lags 1..8, refresh)": dict(),
+    "refresh off": dict(refresh=False),
+    "lags=(1,)": dict(lags=(1,)),
+    "latent_bound=3": dict(latent_bound=3.0),
+}
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--gradient-steps", type=int, default=2000)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
     args = parser.parse_args(argv)
     th.set_num_threads(1)
-    variants: dict[str, dict[str, Any]] = {
-        "untrained encoder": dict(gradient_steps=0),
-        "aerr (lags 1..8, refresh)": dict(),
-        "refresh off": dict(refresh=False),
-        "lags=(1,)": dict(lags=(1,)),
-    }
+    variants = {name: VARIANTS[name] for name in args.variants}
     delays = (1, 4, 8, 16, 24, 31)
     print(f"bit-probe accuracy (held-out) against delay t, {args.gradient_steps} gradient steps")
     print("variant".ljust(30) + "".join(f"t={d}".rjust(8) for d in delays) + "   seconds")

@@ -224,7 +224,7 @@ class GaussianHead(nn.Module):
     :param net_arch: hidden layer sizes
     :param latent_dim: size of ``Z``
     :param activation_fn: activation between hidden layers
-    :param mean_bound: if given, the mean is ``b * tanh(m / b)``: within ``(-b, b)`` and close to ``m``
+    :param mean_bound: if given, the mean is ``b * tanh(m / b)``: within ``[-b, b]`` and close to ``m``
         for ``|m|`` well below ``b``
     """
 
