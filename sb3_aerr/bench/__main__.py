@@ -8,7 +8,10 @@ BENCHMARKS = {
     "update": "sb3_aerr.bench.update",
     "memory_probe": "sb3_aerr.bench.memory_probe",
     "curves": "sb3_aerr.bench.curves",
+    "dock_probe": "sb3_aerr.bench.dock_probe",
 }
+# These read or write a learning-curve run (hours): ``all`` leaves them out.
+NEEDS_CURVES = ("curves", "dock_probe")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -18,7 +21,7 @@ def main(argv: list[str] | None = None) -> None:
         print("benchmarks:", ", ".join(BENCHMARKS))
         return
     name, rest = argv[0], argv[1:]
-    names = [n for n in BENCHMARKS if n != "curves"] if name == "all" else [name]
+    names = [n for n in BENCHMARKS if n not in NEEDS_CURVES] if name == "all" else [name]
     for each in names:
         if each not in BENCHMARKS:
             raise SystemExit(f"unknown benchmark {each!r}; choose from {', '.join(BENCHMARKS)} or all")
