@@ -384,7 +384,7 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
         dx, dy, dyaw = self._docked
         c, sn = math.cos(dyaw), math.sin(dyaw)
         rx, ry = s.x - dx, s.y - dy
-        bearing = math.atan2(-ry, -rx) - s.yaw
+        bearing = self._dock_bearing()
         obs = [c * rx + sn * ry, -sn * rx + c * ry, math.cos(heading_error), math.sin(heading_error), distance]
         obs += [math.cos(bearing), math.sin(bearing)]
         obs += s.range_readings(STATE_RAYS, STATE_RAY_RANGE)
