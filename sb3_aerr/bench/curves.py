@@ -137,6 +137,31 @@ def _write_rows(path: Path, rows: list[dict[str, Any]], fields: Sequence[str] = 
     os.replace(tmp, path)
 
 
+def checkpoint_path(out: Path, method: str, seed: int) -> Path:
+    """The last checkpoint of a run: ``OUT/METHOD/seedS/model.zip``."""
+    return out / method / f"seed{seed}" / "model.zip"
+
+
+def _manager(
+    method: str, seed: int, log_folder: str, scale: str, env_id: str, device: str, **kwargs: Any
+) -> zoo.ZooExperimentManager:
+    """rl_zoo3's ExperimentManager for a method, with its zoo config at ``scale``."""
+    algo, stem = METHODS[method]
+    zoo.register()
+    return zoo.ZooExperimentManager(
+        argparse.Namespace(env_kwargs=None, method=method, seed=seed),
+        algo,
+        env_id,
+        log_folder,
+        eval_freq=-1,
+        config=str(ROOT / "zoo_configs" / f"{stem}{'_cpu' if scale == 'cpu' else ''}.yml"),
+        seed=seed,
+        verbose=0,
+        device=device,
+        **kwargs,
+    )
+
+
 def make_run(method: str, seed: int, out: Path, scale: str, env_id: str, device: str) -> Run:
     """
     Build (or reload from its checkpoint) one run through rl_zoo3's ExperimentManager.
@@ -149,23 +174,17 @@ def make_run(method: str, seed: int, out: Path, scale: str, env_id: str, device:
     :param device: torch device
     :return: the run
     """
-    algo, stem = METHODS[method]
-    config = ROOT / "zoo_configs" / f"{stem}{'_cpu' if scale == 'cpu' else ''}.yml"
-    directory = out / method / f"seed{seed}"
+    checkpoint = checkpoint_path(out, method, seed)
+    directory = checkpoint.parent
     directory.mkdir(parents=True, exist_ok=True)
-    checkpoint = directory / "model.zip"
-    zoo.register()
-    manager = zoo.ZooExperimentManager(
-        argparse.Namespace(env_kwargs=None, method=method, seed=seed),
-        algo,
-        env_id,
+    manager = _manager(
+        method,
+        seed,
         str(directory / "zoo"),
+        scale,
+        env_id,
+        device,
         tensorboard_log=str(out / "tb" / f"{method}_seed{seed}"),
-        eval_freq=-1,
-        config=str(config),
-        seed=seed,
-        verbose=0,
-        device=device,
         trained_agent=str(checkpoint) if checkpoint.is_file() else "",
     )
     result = manager.setup_experiment()
@@ -175,40 +194,9 @@ def make_run(method: str, seed: int, out: Path, scale: str, env_id: str, device:
     eval_env.seed(10_000 + seed)
     rows = [row for row in _read_rows(directory / "evals.csv") if row["steps"] <= model.num_timesteps]
     run = Run(method, seed, directory, model, eval_env, wall_s=rows[-1]["wall_s"] if rows else 0.0, rows=rows)
-    print(f"{method} seed {seed}: {'resumed at' if checkpoint.is_file() else 'new,'} {run.steps} steps ({config.name})")
+    config_name = Path(manager.config).name
+    print(f"{method} seed {seed}: {'resumed at' if checkpoint.is_file() else 'new,'} {run.steps} steps ({config_name})")
     return run
-
-
-def evaluate(model: BaseAlgorithm, env: VecEnv, n_episodes: int) -> dict[str, float]:
-    """
-    Deterministic evaluation episodes (with recurrent state, as SB3's ``evaluate_policy``).
-
-    :param model: the agent
-    :param env: a one-environment VecEnv
-    :param n_episodes: number of episodes
-    :return: success rate, time to dock (docked episodes) and capped time to dock (all episodes)
-    """
-    successes: list[bool] = []
-    times: list[float] = []
-    capped: list[float] = []
-
-    def on_step(locals_: dict[str, Any], _globals: dict[str, Any]) -> None:
-        if locals_["done"]:
-            info = locals_["info"]
-            t = episode_time_to_dock(info)
-            successes.append(t is not None)
-            if t is not None:
-                times.append(t)
-            capped.append(t if t is not None else float(info.get("sim_time", math.nan)))
-
-    rewards, _ = evaluate_policy(model, env, n_eval_episodes=n_episodes, deterministic=True, callback=on_step)
-    return {
-        "episodes": len(successes),
-        "success_rate": float(np.mean(successes)),
-        "time_to_dock": float(np.mean(times)) if times else math.nan,
-        "time_to_dock_capped": float(np.mean(capped)),
-        "mean_reward": float(np.mean(rewards)),
-    }
 
 
 EPISODE_FIELDS = [
@@ -272,6 +260,26 @@ def evaluate_episodes(model: BaseAlgorithm, env: VecEnv, n_episodes: int) -> lis
     return records
 
 
+def evaluate(model: BaseAlgorithm, env: VecEnv, n_episodes: int) -> dict[str, float]:
+    """
+    Deterministic evaluation episodes (with recurrent state, as SB3's ``evaluate_policy``), summed up.
+
+    :param model: the agent
+    :param env: a one-environment VecEnv
+    :param n_episodes: number of episodes
+    :return: success rate, time to dock (docked episodes), capped time to dock (all episodes), mean return
+    """
+    records = evaluate_episodes(model, env, n_episodes)
+    docked = [r["time_to_dock_capped"] for r in records if r["docked"]]
+    return {
+        "episodes": len(records),
+        "success_rate": float(np.mean([r["docked"] for r in records])),
+        "time_to_dock": float(np.mean(docked)) if docked else math.nan,
+        "time_to_dock_capped": float(np.mean([r["time_to_dock_capped"] for r in records])),
+        "mean_reward": float(np.mean([r["reward"] for r in records])),
+    }
+
+
 def load_for_evaluation(
     method: str, seed: int, out: Path, scale: str, env_id: str, device: str
 ) -> tuple[BaseAlgorithm, VecEnv]:
@@ -281,26 +289,13 @@ def load_for_evaluation(
 
     :return: the model and a one-environment evaluation VecEnv
     """
-    algo, stem = METHODS[method]
-    checkpoint = out / method / f"seed{seed}" / "model.zip"
-    zoo.register()
     with tempfile.TemporaryDirectory() as log_folder:
-        manager = zoo.ZooExperimentManager(
-            argparse.Namespace(env_kwargs=None, method=method, seed=seed),
-            algo,
-            env_id,
-            log_folder,
-            eval_freq=-1,
-            config=str(ROOT / "zoo_configs" / f"{stem}{'_cpu' if scale == 'cpu' else ''}.yml"),
-            seed=seed,
-            verbose=0,
-            device=device,
-        )
+        manager = _manager(method, seed, log_folder, scale, env_id, device)
         # rl_zoo3's own set-up steps up to the env (frame stack, wrappers, env kwargs), no model
         unprocessed, _ = manager.read_hyperparameters()
         _, manager.env_wrapper, _, manager.vec_env_wrapper = manager._preprocess_hyperparams(unprocessed)
         eval_env = manager.create_envs(1, eval_env=True)
-    model = rl_zoo3.utils.ALGOS[algo].load(checkpoint, env=eval_env, device=device)
+    model = rl_zoo3.utils.ALGOS[manager.algo].load(checkpoint_path(out, method, seed), env=eval_env, device=device)
     return model, eval_env
 
 
@@ -310,7 +305,7 @@ def final_evaluation(args: argparse.Namespace) -> Path:
         f"{method} seed {seed}"
         for method in args.methods
         for seed in args.seeds
-        if not (args.out / method / f"seed{seed}" / "model.zip").is_file()
+        if not checkpoint_path(args.out, method, seed).is_file()
     ]
     if missing:
         raise FileNotFoundError(f"no checkpoint for {', '.join(missing)} under {args.out}")
@@ -328,6 +323,22 @@ def final_evaluation(args: argparse.Namespace) -> Path:
     return path
 
 
+def _docked_and_time(episodes: list[dict[str, str]]) -> tuple[float, float]:
+    """Success rate and mean capped time to dock of ``final_eval.csv`` rows."""
+    return (
+        float(np.mean([r["docked"] == "True" for r in episodes])),
+        float(np.mean([float(r["time_to_dock_capped"]) for r in episodes])),
+    )
+
+
+def _view_column(episodes: list[dict[str, str]]) -> str:
+    """``n=..  success  time`` for one start-view group of a method."""
+    if not episodes:
+        return "   n/a"
+    docked, ttd = _docked_and_time(episodes)
+    return f"n={len(episodes):3d} {docked:5.2f} {ttd:5.1f}s"
+
+
 def final_summary(path: Path) -> str:
     """Success and capped time to dock per method (mean over seeds' episodes), split by the start view."""
     with path.open() as f:
@@ -338,21 +349,10 @@ def final_summary(path: Path) -> str:
     ]
     for method in dict.fromkeys(r["method"] for r in rows):
         mine = [r for r in rows if r["method"] == method]
-
-        def stats(subset: list[dict[str, str]]) -> str:
-            if not subset:
-                return "   n/a"
-            docked = np.mean([r["docked"] == "True" for r in subset])
-            ttd = np.mean([float(r["time_to_dock_capped"]) for r in subset])
-            return f"n={len(subset):3d} {docked:5.2f} {ttd:5.1f}s"
-
-        out_view = [r for r in mine if r["start_in_view"] == "False"]
-        in_view = [r for r in mine if r["start_in_view"] == "True"]
-        docked = np.mean([r["docked"] == "True" for r in mine])
-        ttd = np.mean([float(r["time_to_dock_capped"]) for r in mine])
-        lines.append(
-            f"{method:15s} {len(mine):8d} {docked:7.2f} {ttd:6.1f} | {stats(out_view):>27s} | {stats(in_view):>18s}"
-        )
+        out_view = _view_column([r for r in mine if r["start_in_view"] == "False"])
+        in_view = _view_column([r for r in mine if r["start_in_view"] == "True"])
+        docked, ttd = _docked_and_time(mine)
+        lines.append(f"{method:15s} {len(mine):8d} {docked:7.2f} {ttd:6.1f} | {out_view:>27s} | {in_view:>18s}")
     return "\n".join(lines)
 
 

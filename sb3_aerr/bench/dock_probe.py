@@ -31,7 +31,7 @@ from stable_baselines3.common.preprocessing import preprocess_obs
 from stable_baselines3.common.vec_env import VecEnv
 
 from envs.scripted import ScriptedDockingController
-from sb3_aerr.bench.curves import METHODS, load_for_evaluation
+from sb3_aerr.bench.curves import METHODS, checkpoint_path, load_for_evaluation
 from sb3_aerr.sac.policies import AERRPolicy
 
 
@@ -60,11 +60,11 @@ def record(
     for episode in range(n_episodes):
         controller.reset(base)
         memory = policy.initial_memory(1) if isinstance(policy, AERRPolicy) else None
+        info = env.unwrapped.reset_infos[0]  # this episode's start (wrappers keep no reset_infos)
         done = False
         while not done:
-            bearing = base._dock_bearing()
-            distance, _ = base._dock_error()
-            targets.append((np.cos(bearing), np.sin(bearing), distance, float(abs(bearing) <= base._half_fov)))
+            bearing = info["dock_bearing"]
+            targets.append((np.cos(bearing), np.sin(bearing), info["distance_to_dock"], float(info["dock_in_view"])))
             episodes.append(episode)
             action = controller.act(obs, base)  # privileged: reads the true pose, not obs
             if rng.random() < random_share:
@@ -81,9 +81,9 @@ def record(
                     extractor: th.nn.Module = policy.critic.features_extractor  # type: ignore[union-attr,assignment]
                     pre = preprocess_obs(obs_tensor, policy.observation_space, policy.normalize_images)
                     features.append(extractor(pre).cpu().numpy()[0])
-            obs, _, dones, _ = env.step(np.asarray(action, dtype=np.float32)[None])
+            obs, _, dones, infos = env.step(np.asarray(action, dtype=np.float32)[None])
             assert isinstance(obs, np.ndarray)
-            done = bool(dones[0])
+            done, info = bool(dones[0]), infos[0]
     return np.asarray(features, dtype=np.float64), np.asarray(targets), np.asarray(episodes)
 
 
@@ -144,7 +144,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     )
     for method in args.methods:
         for seed in args.seeds:
-            if not (args.out / method / f"seed{seed}" / "model.zip").is_file():
+            if not checkpoint_path(args.out, method, seed).is_file():
                 print(f"{method:15s} {seed:4d}  no checkpoint under {args.out}")
                 continue
             model, env = load_for_evaluation(method, seed, args.out, args.scale, args.env, args.device)
