@@ -384,6 +384,16 @@ class ZooExperimentManager(ExperimentManager):
     ``--study-name``, is rl_zoo3's.
     """
 
+    def __init__(self, *args: Any, policy_kwargs_overrides: dict[str, Any] | None = None, **kwargs: Any) -> None:
+        """
+        :param policy_kwargs_overrides: ``policy_kwargs`` keys merged over the config's (the given
+            keys win), unlike ``-params policy_kwargs:...``, which replaces the config's dict as in
+            rl_zoo3. Like every ``policy_kwargs``, they only shape a new model: a loaded agent
+            keeps its own.
+        """
+        super().__init__(*args, **kwargs)
+        self.policy_kwargs_overrides = policy_kwargs_overrides
+
     def _where(self) -> str:
         return f"{self.config} [{self.env_name.gym_id}]"
 
@@ -402,6 +412,9 @@ class ZooExperimentManager(ExperimentManager):
             hyperparams.update(merged)
             if self.custom_hyperparams is not None:
                 hyperparams.update(self.custom_hyperparams)
+            saved = dict(sorted(hyperparams.items()))
+        if self.policy_kwargs_overrides:
+            hyperparams.update(_merge_policy_kwargs(hyperparams, {"policy_kwargs": self.policy_kwargs_overrides}, None))
             saved = dict(sorted(hyperparams.items()))
         validate_hyperparameters(self.algo, hyperparams, self._where(), n_timesteps_given=self.n_timesteps > 0)
         return hyperparams, saved

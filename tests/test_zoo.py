@@ -281,7 +281,7 @@ def test_docking_eval_callback_keeps_rl_zoo3_settings(tmp_path: Path) -> None:
 def test_curves_summary_and_plot_from_csv(tmp_path: Path) -> None:
     from sb3_aerr.bench import curves
 
-    for seed, rates in ((0, [0.0, 0.6, 0.8, 1.0]), (1, [0.2, 0.8, 1.0, 1.0])):
+    for seed, rates in ((0, [0.0, 0.6, 0.8, 1.0]), (1, [0.2, 0.8, 1.0])):  # seed 1 a turn behind
         rows = [
             {
                 "method": "aerr_sac", "seed": seed, "steps": 1000 * (i + 1) + seed, "wall_s": 10.0 * i,
@@ -297,6 +297,49 @@ def test_curves_summary_and_plot_from_csv(tmp_path: Path) -> None:
     text = curves.summary(loaded)
     assert "mean steps to 80% (mean curve): 3000" in text  # mean success 0.7 at ~2000, 0.9 at ~3000
     assert curves.plot(tmp_path).stat().st_size > 10_000
+
+
+def test_policy_kwargs_overrides_merge_over_the_config(tmp_path: Path) -> None:
+    config = CONFIGS / "aerr_sac_cpu.yml"
+    overrides = {"critic_trains_encoder": True}
+    hyperparams, _ = _manager(
+        config, "aerr_sac", "RoombaDock-v0", tmp_path, policy_kwargs_overrides=overrides
+    ).read_hyperparameters()
+    kwargs = hyperparams["policy_kwargs"]
+    assert kwargs["critic_trains_encoder"] is True
+    assert kwargs["latent_dim"] == 64 and kwargs["latent_bound"] == 3.0  # the config's other keys stay
+    bad = _manager(config, "aerr_sac", "RoombaDock-v0", tmp_path, policy_kwargs_overrides={"latnt_dim": 8})
+    with pytest.raises(zoo.ConfigError, match="unknown policy_kwargs key for AERRPolicy 'latnt_dim'"):
+        bad.read_hyperparameters()
+
+
+def test_curves_variant_names_and_params(tmp_path: Path) -> None:
+    from sb3_aerr.bench import curves
+
+    assert curves.run_name("aerr_sac", "critic") == "aerr_sac+critic" and curves.run_name("aerr_sac") == "aerr_sac"
+    assert curves.label("aerr_sac+critic") == "AERR-SAC [critic]"
+    params = {"learning_starts": 50, "policy_kwargs": {"critic_trains_encoder": True}}
+    manager = curves._manager("aerr_sac+critic", 0, str(tmp_path / "zoo"), "cpu", "RoombaDock-v0", "cpu", params)
+    hyperparams, _ = manager.read_hyperparameters()
+    assert hyperparams["learning_starts"] == 50 and hyperparams["policy_kwargs"]["critic_trains_encoder"] is True
+    assert hyperparams["policy_kwargs"]["latent_dim"] == 64
+
+    run = tmp_path / "aerr_sac+critic" / "seed0"
+    curves.check_params(run, params)  # a new run records them
+    curves.check_params(run, dict(reversed(params.items())))  # the same, in another order
+    with pytest.raises(ValueError, match="was started with --params .*'learning_starts': 50.*not \\{\\}"):
+        curves.check_params(run, {})
+    old = tmp_path / "aerr_sac" / "seed0"  # a run from before --params: a checkpoint, no params.txt
+    old.mkdir(parents=True)
+    (old / "model.zip").write_bytes(b"")
+    curves.check_params(old, {})
+    with pytest.raises(ValueError, match="was started with --params \\{\\}"):
+        curves.check_params(old, params)
+    assert not (old / "params.txt").exists()
+
+    for argv in (["--params", "learning_starts:50"], ["--tag", "a/b"], ["--tag", ""]):
+        with pytest.raises(SystemExit):
+            curves.main(["--out", str(tmp_path), "--plot", *argv])
 
 
 def test_curves_train_resume_and_final_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

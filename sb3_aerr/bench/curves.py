@@ -24,6 +24,16 @@ one row is appended to ``OUT/METHOD/seedS/evals.csv``. Training always stops on 
 of a new episode, so that a checkpoint never holds half an episode; a run started again
 continues from its checkpoint (rows past it are dropped). Tensorboard logs go to ``OUT/tb``.
 
+A variant of a method is named by ``--tag`` and configured by ``--params`` (rl_zoo3's
+``-params`` syntax; ``policy_kwargs`` are merged over the config's instead of replacing them)::
+
+    python -m sb3_aerr.bench.curves --methods aerr_sac --seeds 0 --steps 100000 --tag critic \\
+        --params policy_kwargs:"dict(critic_trains_encoder=True)"   # runs in OUT/aerr_sac+critic/
+
+Its runs live beside the method's own (``OUT/METHOD+TAG/seedS/``), in the same figure and
+summaries. A run remembers its ``--params`` (``params.txt``) and refuses to resume, or to be
+evaluated, with others.
+
 ``--final-eval N`` instead loads each run's last checkpoint and plays ``N`` deterministic
 episodes on the same rooms for every method (``OUT/final_eval.csv``, one row per episode), split
 by where the dock was at the start: roughly ahead or not (the env's ``info["dock_in_view"]``: the
@@ -40,6 +50,7 @@ import argparse
 import csv
 import math
 import os
+import re
 import tempfile
 import time
 from collections.abc import Sequence
@@ -49,6 +60,7 @@ from typing import Any
 
 import numpy as np
 import rl_zoo3.utils
+from rl_zoo3.utils import StoreDict
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
@@ -137,54 +149,101 @@ def _write_rows(path: Path, rows: list[dict[str, Any]], fields: Sequence[str] = 
     os.replace(tmp, path)
 
 
-def checkpoint_path(out: Path, method: str, seed: int) -> Path:
-    """The last checkpoint of a run: ``OUT/METHOD/seedS/model.zip``."""
-    return out / method / f"seed{seed}" / "model.zip"
+def run_name(method: str, tag: str | None = None) -> str:
+    """The name of a method's runs (folder, CSV ``method`` column): ``METHOD`` or ``METHOD+TAG``."""
+    return f"{method}+{tag}" if tag else method
+
+
+def checkpoint_path(out: Path, name: str, seed: int) -> Path:
+    """The last checkpoint of a run: ``OUT/NAME/seedS/model.zip`` (``NAME``: see :func:`run_name`)."""
+    return out / name / f"seed{seed}" / "model.zip"
+
+
+def label(name: str) -> str:
+    """The figure's label of a run name."""
+    method, _, tag = name.partition("+")
+    return LABELS.get(method, method) + (f" [{tag}]" if tag else "")
+
+
+def check_params(directory: Path, params: dict[str, Any]) -> None:
+    """
+    Make sure a run folder belongs to ``params``: record them in a new run, compare them in an
+    existing one (a run from before ``--params`` has none).
+
+    :raises ValueError: the run was started with other ``--params``
+    """
+    given = repr(dict(sorted(params.items())))
+    path = directory / "params.txt"
+    if path.is_file():
+        saved = path.read_text().strip()
+    elif (directory / "model.zip").is_file():
+        saved = repr({})
+    else:
+        directory.mkdir(parents=True, exist_ok=True)
+        path.write_text(given + "\n")
+        return
+    if saved != given:
+        raise ValueError(f"{directory} was started with --params {saved}, not {given}: give the same, or a new --tag")
 
 
 def _manager(
-    method: str, seed: int, log_folder: str, scale: str, env_id: str, device: str, **kwargs: Any
+    name: str,
+    seed: int,
+    log_folder: str,
+    scale: str,
+    env_id: str,
+    device: str,
+    params: dict[str, Any] | None = None,
+    **kwargs: Any,
 ) -> zoo.ZooExperimentManager:
-    """rl_zoo3's ExperimentManager for a method, with its zoo config at ``scale``."""
-    algo, stem = METHODS[method]
+    """rl_zoo3's ExperimentManager for a run name, with its method's zoo config at ``scale`` and ``params``."""
+    algo, stem = METHODS[name.partition("+")[0]]
+    custom = dict(params or {})
+    overrides = custom.pop("policy_kwargs", None)
     zoo.register()
     return zoo.ZooExperimentManager(
-        argparse.Namespace(env_kwargs=None, method=method, seed=seed),
+        argparse.Namespace(env_kwargs=None, method=name, seed=seed),
         algo,
         env_id,
         log_folder,
         eval_freq=-1,
+        hyperparams=custom or None,
         config=str(ROOT / "zoo_configs" / f"{stem}{'_cpu' if scale == 'cpu' else ''}.yml"),
         seed=seed,
         verbose=0,
         device=device,
+        policy_kwargs_overrides=overrides,
         **kwargs,
     )
 
 
-def make_run(method: str, seed: int, out: Path, scale: str, env_id: str, device: str) -> Run:
+def make_run(
+    name: str, seed: int, out: Path, scale: str, env_id: str, device: str, params: dict[str, Any] | None = None
+) -> Run:
     """
     Build (or reload from its checkpoint) one run through rl_zoo3's ExperimentManager.
 
-    :param method: a key of :data:`METHODS`
+    :param name: a key of :data:`METHODS`, or a variant's :func:`run_name`
     :param seed: random seed
     :param out: output folder of the benchmark
     :param scale: ``cpu`` or ``paper`` (which zoo config files)
     :param env_id: environment id
     :param device: torch device
+    :param params: hyperparameters over the config's (``policy_kwargs`` merged)
     :return: the run
     """
-    checkpoint = checkpoint_path(out, method, seed)
+    checkpoint = checkpoint_path(out, name, seed)
     directory = checkpoint.parent
-    directory.mkdir(parents=True, exist_ok=True)
+    check_params(directory, params or {})
     manager = _manager(
-        method,
+        name,
         seed,
         str(directory / "zoo"),
         scale,
         env_id,
         device,
-        tensorboard_log=str(out / "tb" / f"{method}_seed{seed}"),
+        params,
+        tensorboard_log=str(out / "tb" / f"{name}_seed{seed}"),
         trained_agent=str(checkpoint) if checkpoint.is_file() else "",
     )
     result = manager.setup_experiment()
@@ -193,9 +252,9 @@ def make_run(method: str, seed: int, out: Path, scale: str, env_id: str, device:
     eval_env = manager.create_envs(1, eval_env=True)
     eval_env.seed(10_000 + seed)
     rows = [row for row in _read_rows(directory / "evals.csv") if row["steps"] <= model.num_timesteps]
-    run = Run(method, seed, directory, model, eval_env, wall_s=rows[-1]["wall_s"] if rows else 0.0, rows=rows)
+    run = Run(name, seed, directory, model, eval_env, wall_s=rows[-1]["wall_s"] if rows else 0.0, rows=rows)
     config_name = Path(manager.config).name
-    print(f"{method} seed {seed}: {'resumed at' if checkpoint.is_file() else 'new,'} {run.steps} steps ({config_name})")
+    print(f"{name} seed {seed}: {'resumed at' if checkpoint.is_file() else 'new,'} {run.steps} steps ({config_name})")
     return run
 
 
@@ -281,7 +340,7 @@ def evaluate(model: BaseAlgorithm, env: VecEnv, n_episodes: int) -> dict[str, fl
 
 
 def load_for_evaluation(
-    method: str, seed: int, out: Path, scale: str, env_id: str, device: str
+    name: str, seed: int, out: Path, scale: str, env_id: str, device: str, params: dict[str, Any] | None = None
 ) -> tuple[BaseAlgorithm, VecEnv]:
     """
     A run's last checkpoint and an evaluation env built as in training, without its replay buffer
@@ -289,37 +348,39 @@ def load_for_evaluation(
 
     :return: the model and a one-environment evaluation VecEnv
     """
+    check_params(checkpoint_path(out, name, seed).parent, params or {})
     with tempfile.TemporaryDirectory() as log_folder:
-        manager = _manager(method, seed, log_folder, scale, env_id, device)
+        manager = _manager(name, seed, log_folder, scale, env_id, device, params)
         # rl_zoo3's own set-up steps up to the env (frame stack, wrappers, env kwargs), no model
         unprocessed, _ = manager.read_hyperparameters()
         _, manager.env_wrapper, _, manager.vec_env_wrapper = manager._preprocess_hyperparams(unprocessed)
         eval_env = manager.create_envs(1, eval_env=True)
-    model = rl_zoo3.utils.ALGOS[manager.algo].load(checkpoint_path(out, method, seed), env=eval_env, device=device)
+    model = rl_zoo3.utils.ALGOS[manager.algo].load(checkpoint_path(out, name, seed), env=eval_env, device=device)
     return model, eval_env
 
 
 def final_evaluation(args: argparse.Namespace) -> Path:
     """Play ``args.final_eval`` episodes with each run's last checkpoint; write ``OUT/final_eval.csv``."""
+    names = [run_name(method, args.tag) for method in args.methods]
     missing = [
-        f"{method} seed {seed}"
-        for method in args.methods
+        f"{name} seed {seed}"
+        for name in names
         for seed in args.seeds
-        if not checkpoint_path(args.out, method, seed).is_file()
+        if not checkpoint_path(args.out, name, seed).is_file()
     ]
     if missing:
         raise FileNotFoundError(f"no checkpoint for {', '.join(missing)} under {args.out}")
     path = args.out / "final_eval.csv"
     rows: list[dict[str, Any]] = []
-    for method in args.methods:
+    for name in names:
         for seed in args.seeds:
-            model, eval_env = load_for_evaluation(method, seed, args.out, args.scale, args.env, args.device)
+            model, eval_env = load_for_evaluation(name, seed, args.out, args.scale, args.env, args.device, args.params)
             eval_env.seed(args.final_eval_seed)  # the same rooms for every method and seed
             for record in evaluate_episodes(model, eval_env, args.final_eval):
-                rows.append({"method": method, "seed": seed, "steps": model.num_timesteps, **record})
+                rows.append({"method": name, "seed": seed, "steps": model.num_timesteps, **record})
             eval_env.close()
             _write_rows(path, rows, EPISODE_FIELDS)  # after each run: an interruption keeps what was played
-            print(f"{method} seed {seed}: {args.final_eval} episodes played", flush=True)
+            print(f"{name} seed {seed}: {args.final_eval} episodes played", flush=True)
     return path
 
 
@@ -395,7 +456,11 @@ def advance(run: Run, target: int, eval_episodes: int) -> None:
 
 
 def train(args: argparse.Namespace) -> None:
-    runs = [make_run(m, s, args.out, args.scale, args.env, args.device) for m in args.methods for s in args.seeds]
+    runs = [
+        make_run(run_name(m, args.tag), s, args.out, args.scale, args.env, args.device, args.params)
+        for m in args.methods
+        for s in args.seeds
+    ]
     target = args.eval_freq * (min(run.steps for run in runs) // args.eval_freq + 1)
     while target <= args.steps:
         for run in runs:
@@ -459,7 +524,10 @@ def summary(curves: dict[str, dict[int, list[dict[str, Any]]]]) -> str:
 
 
 def plot(out: Path) -> Path:
-    """Write ``OUT/figure6.png``: time to dock, success rate and return against steps, mean and min-max."""
+    """
+    Write ``OUT/figure6.png``: time to dock, success rate and return against steps. Each seed is
+    a thin line; the bold line is the mean over seeds, up to where the shortest seed ends.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -468,11 +536,12 @@ def plot(out: Path) -> Path:
     curves = load_curves(out)
     fig, (ax_time, ax_success, ax_return) = plt.subplots(1, 3, figsize=(16, 4))
     for method, seeds in curves.items():
-        label = f"{LABELS.get(method, method)} ({len(seeds)} seeds)"
+        text = f"{label(method)} ({len(seeds)} seed{'s' if len(seeds) > 1 else ''})"
         for ax, key in ((ax_time, "time_to_dock_capped"), (ax_success, "success_rate"), (ax_return, "mean_reward")):
             steps, values = _on_grid(seeds, key)
-            (line,) = ax.plot(steps, values.mean(axis=0), marker="o", ms=3, label=label)
-            ax.fill_between(steps, values.min(axis=0), values.max(axis=0), color=line.get_color(), alpha=0.2)
+            (line,) = ax.plot(steps, values.mean(axis=0), marker="o", ms=3, lw=2, label=text)
+            for rows in seeds.values():
+                ax.plot([r["steps"] for r in rows], [r[key] for r in rows], color=line.get_color(), lw=0.8, alpha=0.5)
     ax_time.set(
         xlabel="environment steps", ylabel="time to dock (s; failures count 50 s)", title="Time to dock", ylim=(0, 52)
     )
@@ -481,7 +550,7 @@ def plot(out: Path) -> Path:
     for ax in (ax_time, ax_success, ax_return):
         ax.grid(alpha=0.3)
     ax_success.legend(fontsize=8)
-    fig.suptitle("RoombaDock-v0: AERR-SAC and SAC baselines (mean, min-max over seeds)")
+    fig.suptitle("RoombaDock-v0: AERR-SAC and SAC baselines (bold: mean over seeds; thin: each seed)")
     fig.tight_layout()
     path = out / "figure6.png"
     fig.savefig(path, dpi=120)
@@ -506,7 +575,19 @@ def main(argv: Sequence[str] | None = None) -> None:
         "--final-eval", type=int, default=0, metavar="N", help="only play N episodes with each last checkpoint"
     )
     parser.add_argument("--final-eval-seed", type=int, default=123, help="seed of the final evaluation's rooms")
+    parser.add_argument("--tag", help="name of a variant: its runs go to OUT/METHOD+TAG/")
+    parser.add_argument(
+        "--params",
+        nargs="+",
+        action=StoreDict,
+        default={},
+        help="a variant's hyperparameters over the config's, as rl_zoo3's -params; policy_kwargs are merged",
+    )
     args = parser.parse_args(argv)
+    if args.params and not args.tag:
+        parser.error("--params makes a variant: name it with --tag")
+    if args.tag is not None and not re.fullmatch(r"[A-Za-z0-9_.-]+", args.tag):
+        parser.error(f"--tag must be letters, digits, '_', '.' or '-', got {args.tag!r}")
     if args.final_eval < 0:
         parser.error(f"--final-eval must be a number of episodes (0: off), got {args.final_eval}")
     if args.final_eval and args.plot:
