@@ -337,7 +337,7 @@ def test_curves_variant_names_and_params(tmp_path: Path) -> None:
         curves.check_params(old, params)
     assert not (old / "params.txt").exists()
 
-    for argv in (["--params", "learning_starts:50"], ["--tag", "a/b"], ["--tag", ""]):
+    for argv in (["--params", "learning_starts:50"], ["--tag", "a/b"], ["--tag", ""], ["--threads", "0"]):
         with pytest.raises(SystemExit):
             curves.main(["--out", str(tmp_path), "--plot", *argv])
 

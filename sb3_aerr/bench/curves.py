@@ -60,6 +60,7 @@ from typing import Any
 
 import numpy as np
 import rl_zoo3.utils
+import torch as th
 from rl_zoo3.utils import StoreDict
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
@@ -570,6 +571,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--eval-freq", type=int, default=5_000, help="steps between evaluations and checkpoints")
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--device", default="auto")
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch CPU threads (1: one process per core, e.g. one per seed)"
+    )
     parser.add_argument("--plot", action="store_true", help="only write the figure and print the summary")
     parser.add_argument(
         "--final-eval", type=int, default=0, metavar="N", help="only play N episodes with each last checkpoint"
@@ -593,7 +597,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     if args.final_eval and args.plot:
         parser.error("--final-eval and --plot are separate runs: give one of them")
 
+    if args.threads < 1:
+        parser.error(f"--threads must be at least 1, got {args.threads}")
     import envs  # noqa: F401  (registers RoombaDock-v0)
+
+    th.set_num_threads(args.threads)
 
     if args.final_eval:
         path = final_evaluation(args)
