@@ -60,6 +60,7 @@ def test_record_from_either_agent(policy: type) -> None:
     env.close()
 
 
-def test_bad_episode_count() -> None:
+@pytest.mark.parametrize("argv", [["--episodes", "1"], ["--params", "learning_starts:5"], ["--tag", "a b"]])
+def test_bad_arguments(argv: list[str]) -> None:
     with pytest.raises(SystemExit):
-        dock_probe.main(["--episodes", "1"])
+        dock_probe.main(argv)

@@ -385,6 +385,26 @@ def test_curves_train_resume_and_final_eval(tmp_path: Path, capsys: pytest.Captu
         curves.main([*common, "--final-eval", "1", "--plot"])
 
 
+def test_curves_variant_trains_beside_its_method(tmp_path: Path) -> None:
+    from sb3_aerr.bench import curves
+
+    variant = ["--methods", "sac_shared", "--seeds", "0", "--out", str(tmp_path), "--tag", "g9"]
+    params = ["--params", "gamma:0.9", "policy_kwargs:dict(net_arch=[32])"]
+    curves.main([*variant, *params, "--steps", "300", "--eval-freq", "300", "--eval-episodes", "1"])
+    model = curves.rl_zoo3.utils.ALGOS["sac_shared"].load(curves.checkpoint_path(tmp_path, "sac_shared+g9", 0))
+    assert model.gamma == 0.9 and model.policy_kwargs["net_arch"] == [32]
+    assert model.policy_kwargs["features_extractor_kwargs"] == {"features_dim": 128}  # the config's, merged
+    assert list(curves.load_curves(tmp_path)) == ["sac_shared+g9"]
+    assert not (tmp_path / "sac_shared").exists()
+    with pytest.raises(ValueError, match="was started with --params"):
+        curves.main([*variant, "--params", "gamma:0.8", "--steps", "600", "--eval-freq", "300"])
+    with pytest.raises(ValueError, match="was started with --params"):
+        curves.main([*variant, "--final-eval", "1"])
+    curves.main([*variant, *params, "--final-eval", "1"])
+    with (tmp_path / "final_eval.csv").open() as f:
+        assert [row["method"] for row in csv.DictReader(f)] == ["sac_shared+g9"]
+
+
 def test_curves_final_summary_splits_by_start_view(tmp_path: Path) -> None:
     from sb3_aerr.bench import curves
 

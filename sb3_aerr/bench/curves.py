@@ -559,6 +559,26 @@ def plot(out: Path) -> Path:
     return path
 
 
+def add_variant_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--tag`` and ``--params``: which variant of the methods (see the module docstring)."""
+    parser.add_argument("--tag", help="name of a variant: its runs are OUT/METHOD+TAG/")
+    parser.add_argument(
+        "--params",
+        nargs="+",
+        action=StoreDict,
+        default={},
+        help="a variant's hyperparameters over the config's, as rl_zoo3's -params; policy_kwargs are merged",
+    )
+
+
+def check_variant_arguments(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Refuse ``--params`` without ``--tag`` (it would mix two configurations in one run) and odd tags."""
+    if args.params and not args.tag:
+        parser.error("--params makes a variant: name it with --tag")
+    if args.tag is not None and not re.fullmatch(r"[A-Za-z0-9_.-]+", args.tag):
+        parser.error(f"--tag must be letters, digits, '_', '.' or '-', got {args.tag!r}")
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """Command line: see the module docstring."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -579,19 +599,9 @@ def main(argv: Sequence[str] | None = None) -> None:
         "--final-eval", type=int, default=0, metavar="N", help="only play N episodes with each last checkpoint"
     )
     parser.add_argument("--final-eval-seed", type=int, default=123, help="seed of the final evaluation's rooms")
-    parser.add_argument("--tag", help="name of a variant: its runs go to OUT/METHOD+TAG/")
-    parser.add_argument(
-        "--params",
-        nargs="+",
-        action=StoreDict,
-        default={},
-        help="a variant's hyperparameters over the config's, as rl_zoo3's -params; policy_kwargs are merged",
-    )
+    add_variant_arguments(parser)
     args = parser.parse_args(argv)
-    if args.params and not args.tag:
-        parser.error("--params makes a variant: name it with --tag")
-    if args.tag is not None and not re.fullmatch(r"[A-Za-z0-9_.-]+", args.tag):
-        parser.error(f"--tag must be letters, digits, '_', '.' or '-', got {args.tag!r}")
+    check_variant_arguments(parser, args)
     if args.final_eval < 0:
         parser.error(f"--final-eval must be a number of episodes (0: off), got {args.final_eval}")
     if args.final_eval and args.plot:

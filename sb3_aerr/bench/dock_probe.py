@@ -4,6 +4,8 @@ What each method's representation knows about the dock: a linear probe on learni
 ::
 
     python -m sb3_aerr.bench.dock_probe --out runs/curves --episodes 40
+    python -m sb3_aerr.bench.dock_probe --methods aerr_sac --tag critic \\
+        --params policy_kwargs:"dict(critic_trains_encoder=True)"      # a variant's runs
 
 For each run of ``python -m sb3_aerr.bench.curves`` (its last checkpoint), episodes are played by
 the privileged scripted controller with a share of random actions (so the dock comes in and out of
@@ -31,7 +33,14 @@ from stable_baselines3.common.preprocessing import preprocess_obs
 from stable_baselines3.common.vec_env import VecEnv
 
 from envs.scripted import ScriptedDockingController
-from sb3_aerr.bench.curves import METHODS, checkpoint_path, load_for_evaluation
+from sb3_aerr.bench.curves import (
+    METHODS,
+    add_variant_arguments,
+    check_variant_arguments,
+    checkpoint_path,
+    load_for_evaluation,
+    run_name,
+)
 from sb3_aerr.sac.policies import AERRPolicy
 
 
@@ -132,7 +141,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--scale", choices=["cpu", "paper"], default="cpu")
     parser.add_argument("--env", default="RoombaDock-v0")
     parser.add_argument("--device", default="cpu")
+    add_variant_arguments(parser)
     args = parser.parse_args(argv)
+    check_variant_arguments(parser, args)
     if args.episodes < 2:
         parser.error(f"--episodes must be at least 2 (half fit the probe, half test it), got {args.episodes}")
     th.set_num_threads(1)
@@ -142,12 +153,12 @@ def main(argv: Sequence[str] | None = None) -> None:
         f"{'method':15s} {'seed':>4s} {'steps':>7s} | bearing err (deg) in view / out (constant guess) "
         "| distance R2 in / out"
     )
-    for method in args.methods:
+    for method in (run_name(m, args.tag) for m in args.methods):
         for seed in args.seeds:
             if not checkpoint_path(args.out, method, seed).is_file():
                 print(f"{method:15s} {seed:4d}  no checkpoint under {args.out}")
                 continue
-            model, env = load_for_evaluation(method, seed, args.out, args.scale, args.env, args.device)
+            model, env = load_for_evaluation(method, seed, args.out, args.scale, args.env, args.device, args.params)
             scores: dict[str, Any] = probe(*record(model, env, args.episodes))
             env.close()
             print(
