@@ -401,7 +401,7 @@ def test_curves_variant_trains_beside_its_method(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="was started with --params"):
         curves.main([*variant, "--final-eval", "1"])
     curves.main([*variant, *params, "--final-eval", "1"])
-    with (tmp_path / "final_eval.csv").open() as f:
+    with (tmp_path / "final_eval+g9.csv").open() as f:
         assert [row["method"] for row in csv.DictReader(f)] == ["sac_shared+g9"]
 
 

@@ -31,8 +31,8 @@ A variant of a method is named by ``--tag`` and configured by ``--params`` (rl_z
         --params policy_kwargs:"dict(critic_trains_encoder=True)"   # runs in OUT/aerr_sac+critic/
 
 Its runs live beside the method's own (``OUT/METHOD+TAG/seedS/``), in the same figure and
-summaries. A run remembers its ``--params`` (``params.txt``) and refuses to resume, or to be
-evaluated, with others.
+summaries; its final evaluation goes to ``OUT/final_eval+TAG.csv``. A run remembers its
+``--params`` (``params.txt``) and refuses to resume, or to be evaluated, with others.
 
 ``--final-eval N`` instead loads each run's last checkpoint and plays ``N`` deterministic
 episodes on the same rooms for every method (``OUT/final_eval.csv``, one row per episode), split
@@ -361,7 +361,10 @@ def load_for_evaluation(
 
 
 def final_evaluation(args: argparse.Namespace) -> Path:
-    """Play ``args.final_eval`` episodes with each run's last checkpoint; write ``OUT/final_eval.csv``."""
+    """
+    Play ``args.final_eval`` episodes with each run's last checkpoint; write ``OUT/final_eval.csv``
+    (``OUT/final_eval+TAG.csv`` for a variant, so that it does not replace the methods' own).
+    """
     names = [run_name(method, args.tag) for method in args.methods]
     missing = [
         f"{name} seed {seed}"
@@ -371,7 +374,7 @@ def final_evaluation(args: argparse.Namespace) -> Path:
     ]
     if missing:
         raise FileNotFoundError(f"no checkpoint for {', '.join(missing)} under {args.out}")
-    path = args.out / "final_eval.csv"
+    path = args.out / f"final_eval{'+' + args.tag if args.tag else ''}.csv"
     rows: list[dict[str, Any]] = []
     for name in names:
         for seed in args.seeds:
