@@ -327,6 +327,15 @@ def test_curves_variant_names_and_params(tmp_path: Path) -> None:
     run = tmp_path / "aerr_sac+critic" / "seed0"
     curves.check_params(run, params)  # a new run records them
     curves.check_params(run, dict(reversed(params.items())))  # the same, in another order
+    nested = {"policy_kwargs": {"b": 1, "a": 2}}
+    curves.check_params(tmp_path / "nested", nested)
+    curves.check_params(tmp_path / "nested", {"policy_kwargs": {"a": 2, "b": 1}})
+    (tmp_path / "nested" / "params.txt").write_text(
+        "{'policy_kwargs': {'b': 1, 'a': 2}}\n"
+    )  # unsorted, as once written
+    curves.check_params(tmp_path / "nested", nested)
+    with pytest.raises(ValueError, match="was started with --params"):
+        curves.check_params(tmp_path / "nested", {"policy_kwargs": {"a": 2, "b": 3}})
     with pytest.raises(ValueError, match="was started with --params .*'learning_starts': 50.*not \\{\\}"):
         curves.check_params(run, {})
     old = tmp_path / "aerr_sac" / "seed0"  # a run from before --params: a checkpoint, no params.txt

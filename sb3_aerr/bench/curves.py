@@ -47,6 +47,8 @@ rarely docks cannot look fast.
 """
 
 import argparse
+import ast
+import contextlib
 import csv
 import math
 import os
@@ -166,6 +168,13 @@ def label(name: str) -> str:
     return LABELS.get(method, method) + (f" [{tag}]" if tag else "")
 
 
+def _canonical(value: Any) -> Any:
+    """``value`` with every dict's keys sorted, at any depth (so that key order does not matter)."""
+    if isinstance(value, dict):
+        return {key: _canonical(value[key]) for key in sorted(value)}
+    return value
+
+
 def check_params(directory: Path, params: dict[str, Any]) -> None:
     """
     Make sure a run folder belongs to ``params``: record them in a new run, compare them in an
@@ -173,10 +182,14 @@ def check_params(directory: Path, params: dict[str, Any]) -> None:
 
     :raises ValueError: the run was started with other ``--params``
     """
-    given = repr(dict(sorted(params.items())))
+    given = repr(_canonical(params))
     path = directory / "params.txt"
     if path.is_file():
         saved = path.read_text().strip()
+        # Re-sorted (files from before nested keys were sorted); values that are not literals
+        # (classes, functions) compare as written.
+        with contextlib.suppress(ValueError, SyntaxError):
+            saved = repr(_canonical(ast.literal_eval(saved)))
     elif (directory / "model.zip").is_file():
         saved = repr({})
     else:
