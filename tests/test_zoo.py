@@ -345,6 +345,10 @@ def test_curves_variant_names_and_params(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="was started with --params \\{\\}"):
         curves.check_params(old, params)
     assert not (old / "params.txt").exists()
+    absent = tmp_path / "absent" / "seed0"  # evaluation of a run that does not exist writes nothing
+    with pytest.raises(ValueError, match="was started with --params \\{\\}"):
+        curves.check_params(absent, params, record=False)
+    assert not absent.parent.exists()
 
     for argv in (["--params", "learning_starts:50"], ["--tag", "a/b"], ["--tag", ""], ["--threads", "0"]):
         with pytest.raises(SystemExit):

@@ -175,11 +175,12 @@ def _canonical(value: Any) -> Any:
     return value
 
 
-def check_params(directory: Path, params: dict[str, Any]) -> None:
+def check_params(directory: Path, params: dict[str, Any], record: bool = True) -> None:
     """
     Make sure a run folder belongs to ``params``: record them in a new run, compare them in an
     existing one (a run from before ``--params`` has none).
 
+    :param record: write ``params.txt`` for a new run; ``False`` (evaluation) never writes
     :raises ValueError: the run was started with other ``--params``
     """
     given = repr(_canonical(params))
@@ -190,7 +191,7 @@ def check_params(directory: Path, params: dict[str, Any]) -> None:
         # (classes, functions) compare as written.
         with contextlib.suppress(ValueError, SyntaxError):
             saved = repr(_canonical(ast.literal_eval(saved)))
-    elif (directory / "model.zip").is_file():
+    elif (directory / "model.zip").is_file() or not record:
         saved = repr({})
     else:
         directory.mkdir(parents=True, exist_ok=True)
@@ -362,7 +363,7 @@ def load_for_evaluation(
 
     :return: the model and a one-environment evaluation VecEnv
     """
-    check_params(checkpoint_path(out, name, seed).parent, params or {})
+    check_params(checkpoint_path(out, name, seed).parent, params or {}, record=False)
     with tempfile.TemporaryDirectory() as log_folder:
         manager = _manager(name, seed, log_folder, scale, env_id, device, params)
         # rl_zoo3's own set-up steps up to the env (frame stack, wrappers, env kwargs), no model
@@ -387,7 +388,7 @@ def final_evaluation(args: argparse.Namespace) -> Path:
     ]
     if missing:
         raise FileNotFoundError(f"no checkpoint for {', '.join(missing)} under {args.out}")
-    path = args.out / f"final_eval{'+' + args.tag if args.tag else ''}.csv"
+    path = args.out / f"{run_name('final_eval', args.tag)}.csv"
     rows: list[dict[str, Any]] = []
     for name in names:
         for seed in args.seeds:
@@ -622,9 +623,9 @@ def main(argv: Sequence[str] | None = None) -> None:
         parser.error(f"--final-eval must be a number of episodes (0: off), got {args.final_eval}")
     if args.final_eval and args.plot:
         parser.error("--final-eval and --plot are separate runs: give one of them")
-
     if args.threads < 1:
         parser.error(f"--threads must be at least 1, got {args.threads}")
+
     import envs  # noqa: F401  (registers RoombaDock-v0)
 
     th.set_num_threads(args.threads)
