@@ -313,7 +313,7 @@ def test_policy_kwargs_overrides_merge_over_the_config(tmp_path: Path) -> None:
         bad.read_hyperparameters()
 
 
-def test_curves_variant_names_and_params(tmp_path: Path) -> None:
+def test_curves_variant_names_and_params(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from sb3_aerr.bench import curves
 
     assert curves.run_name("aerr_sac", "critic") == "aerr_sac+critic" and curves.run_name("aerr_sac") == "aerr_sac"
@@ -353,6 +353,19 @@ def test_curves_variant_names_and_params(tmp_path: Path) -> None:
     for argv in (["--params", "learning_starts:50"], ["--tag", "a/b"], ["--tag", ""], ["--threads", "0"]):
         with pytest.raises(SystemExit):
             curves.main(["--out", str(tmp_path), "--plot", *argv])
+    parser = argparse.ArgumentParser()
+    curves.add_variant_arguments(parser)
+    assert parser.parse_args(["--params", "gamma:0.9", "policy_kwargs:dict(a=1)"]).params == {
+        "gamma": 0.9,
+        "policy_kwargs": {"a": 1},
+    }
+    for item, message in (
+        ("gamma", "takes KEY:VALUE items, got 'gamma'"),
+        ("policy_kwargs:dict(", "'policy_kwargs:dict('"),
+    ):
+        with pytest.raises(SystemExit):
+            parser.parse_args(["--tag", "t", "--params", item])
+        assert message in capsys.readouterr().err
 
 
 def test_curves_train_resume_and_final_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

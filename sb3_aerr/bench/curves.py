@@ -576,13 +576,32 @@ def plot(out: Path) -> Path:
     return path
 
 
+class _StoreParams(StoreDict):
+    """rl_zoo3's ``StoreDict`` (``KEY:PYTHON_VALUE`` items), with an argparse error naming a bad item."""
+
+    def __call__(
+        self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any, option_string: Any = None
+    ) -> None:
+        params: dict[str, Any] = {}
+        for item in values:
+            key, colon, _ = item.partition(":")
+            if not key or not colon:
+                parser.error(f"{option_string} takes KEY:VALUE items, got {item!r}")
+            try:
+                super().__call__(parser, namespace, [item], option_string)
+            except Exception as error:  # eval of the value: any error is the item's
+                parser.error(f"{option_string}: cannot read the value of {item!r} ({type(error).__name__}: {error})")
+            params.update(getattr(namespace, self.dest))
+        setattr(namespace, self.dest, params)
+
+
 def add_variant_arguments(parser: argparse.ArgumentParser) -> None:
     """``--tag`` and ``--params``: which variant of the methods (see the module docstring)."""
     parser.add_argument("--tag", help="name of a variant: its runs are OUT/METHOD+TAG/")
     parser.add_argument(
         "--params",
         nargs="+",
-        action=StoreDict,
+        action=_StoreParams,
         default={},
         help="a variant's hyperparameters over the config's, as rl_zoo3's -params; policy_kwargs are merged",
     )
