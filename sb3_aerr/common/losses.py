@@ -30,6 +30,29 @@ def gaussian_kl(q: DiagGaussian, p: DiagGaussian | None = None) -> th.Tensor:
     return (0.5 * (var_ratio + mean_term - 1.0) - (q.log_std - p.log_std)).sum(-1)
 
 
+def intensity_balance_weights(images: th.Tensor, exponent: float, bins: int = 16) -> th.Tensor:
+    """
+    Per-pixel weights that balance an image batch's reconstruction across intensities.
+
+    A squared-error reconstruction spends its capacity on the pixels that are common: small objects
+    of a rare intensity (RoombaDock-v0's dock is about 1% of a frame, the only black pixels) are
+    left out of the latent long after the walls and floor are in it. Each pixel's intensity falls in
+    one of ``bins`` equal bins over [0, 1]; a bin holding a share ``f`` of the batch's pixels gives
+    its pixels the weight ``f ** -exponent``, normalised to mean 1 over the batch. ``exponent=0``
+    weights every pixel 1; 1 gives every occupied bin the same total weight.
+
+    :param images: reconstruction targets in [0, 1] ``[B, C, H, W]``
+    :param exponent: the balancing exponent, at least 0
+    :param bins: number of intensity bins
+    :return: weights ``[B, C, H, W]``, without gradient
+    """
+    with th.no_grad():
+        index = (images * bins).long().clamp_(0, bins - 1)
+        share = th.bincount(index.flatten(), minlength=bins).to(images.dtype) / index.numel()  # [bins]
+        weights = share.clamp_min(1.0 / index.numel()).pow(-exponent)[index]
+        return weights / weights.mean()
+
+
 def aerr_loss(
     forward: AERRForward,
     prev_actions: th.Tensor,
@@ -42,6 +65,7 @@ def aerr_loss(
     action_weight: float = 1.0,
     first_weight: float = 1.0,
     lag_weight: float = 1.0,
+    obs_balance: float = 0.0,
 ) -> dict[str, th.Tensor]:
     """
     The AERR loss of a batch of single time steps, as named terms (each a scalar mean over the batch).
@@ -62,6 +86,8 @@ def aerr_loss(
     :param action_weight: weight of the previous-action term
     :param first_weight: weight of the first-step term
     :param lag_weight: weight of each lag term
+    :param obs_balance: exponent of :func:`intensity_balance_weights` for image parts (0: plain
+        squared error); ``recon_obs`` is then the balanced term and ``recon_obs_plain`` the plain one
     :return: ``loss`` (the total), ``recon_obs``, ``recon_action``, ``recon_first``, ``recon_lag_<k>``
         for each lag, ``recon_lags`` (their sum) and ``kl_<prior>`` for each prior
     """
@@ -69,11 +95,16 @@ def aerr_loss(
     batch = prev_actions.shape[0]
     terms: dict[str, th.Tensor] = {}
     recon_obs = th.zeros((), device=prev_actions.device)
+    recon_obs_plain = th.zeros((), device=prev_actions.device)
     for key, target in forward.observations.items():
-        recon_obs = (
-            recon_obs + 0.5 * (decoded.observations[key] - target.float()).pow(2).reshape(batch, -1).sum(1).mean()
-        )
+        squared_error = (decoded.observations[key] - target.float()).pow(2)
+        recon_obs_plain = recon_obs_plain + 0.5 * squared_error.reshape(batch, -1).sum(1).mean()
+        if obs_balance > 0 and target.dim() == 4:  # an image part [B, C, H, W]
+            squared_error = squared_error * intensity_balance_weights(target.float(), obs_balance)
+        recon_obs = recon_obs + 0.5 * squared_error.reshape(batch, -1).sum(1).mean()
     terms["recon_obs"] = recon_obs
+    if obs_balance > 0:
+        terms["recon_obs_plain"] = recon_obs_plain
     terms["recon_action"] = 0.5 * (decoded.prev_actions - prev_actions).pow(2).sum(1).mean()
     terms["recon_first"] = F.binary_cross_entropy_with_logits(decoded.first_logits, firsts.view(batch, 1))
     lag_errors = 0.5 * (decoded.lags - context).pow(2).sum(-1) * context_known  # [B, L]

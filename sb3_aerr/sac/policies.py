@@ -86,6 +86,9 @@ class AERRPolicy(SACPolicy):
     :param action_loss_weight: Weight of the previous-action reconstruction term
     :param first_loss_weight: Weight of the first-step reconstruction term
     :param lag_loss_weight: Weight of each context-latent reconstruction term
+    :param obs_balance: Exponent of the intensity-balanced image reconstruction
+        (:func:`~sb3_aerr.common.losses.intensity_balance_weights`): 0 is the plain squared error;
+        above 0, pixels of rare intensities (a small dark dock) weigh more. Not in the paper
     :param forward_uses_action: The forward prior conditions on ``A_{t-1}`` (needed to imagine
         under another policy); False gives the paper's ``p(Z_t | Z_{t-1})``
     :param critic_trains_encoder: Let the critic's loss reach the encoder (SAC-AE / DrQ
@@ -128,6 +131,7 @@ class AERRPolicy(SACPolicy):
         action_loss_weight: float = 1.0,
         first_loss_weight: float = 1.0,
         lag_loss_weight: float = 1.0,
+        obs_balance: float = 0.0,
         forward_uses_action: bool = True,
         critic_trains_encoder: bool = False,
         encoder_net_arch: Sequence[int] = (512,),
@@ -152,6 +156,7 @@ class AERRPolicy(SACPolicy):
                 ("lag_loss_weight", lag_loss_weight),
             )
         }
+        self.obs_balance = _check_weight("obs_balance", obs_balance)
         if aerr_learning_rate is not None and not (aerr_learning_rate > 0 and math.isfinite(aerr_learning_rate)):
             raise ValueError(f"aerr_learning_rate must be a positive number or None, got {aerr_learning_rate!r}")
         self.latent_space = spaces.Box(-np.inf, np.inf, (latent_dim,), np.float32)
@@ -198,6 +203,7 @@ class AERRPolicy(SACPolicy):
             priors=priors,
             beta=dict(self.betas),
             **self.loss_weights,
+            obs_balance=self.obs_balance,
             forward_uses_action=forward_uses_action,
             critic_trains_encoder=critic_trains_encoder,
             encoder_net_arch=tuple(encoder_net_arch),

@@ -180,6 +180,7 @@ class SAC(SB3SAC):
                 action_weight=weights["action_loss_weight"],
                 first_weight=weights["first_loss_weight"],
                 lag_weight=weights["lag_loss_weight"],
+                obs_balance=policy.obs_balance,
             )
             latents = out.posterior.mean  # mu_t with the current encoder [B, D]
 

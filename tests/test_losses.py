@@ -1,0 +1,114 @@
+"""The AERR loss's observation term: plain squared error, and the intensity-balanced one (obs_balance)."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+
+import envs  # noqa: F401  (registers RoombaDock-v0)
+from sb3_aerr import SAC, AERRPolicy
+from sb3_aerr.bench.tasks import BitMemoryEnv
+from sb3_aerr.common.losses import aerr_loss, intensity_balance_weights
+from sb3_aerr.common.type_aliases import AERRDecoded, AERRForward, DiagGaussian
+
+LAGS = (1, 2)
+
+
+def dock_images(batch: int = 4) -> th.Tensor:
+    """Grey frames (0.5) with a 2x2 black 'dock' in the corner: 4 of 64 pixels [B, 1, 8, 8]."""
+    images = th.full((batch, 1, 8, 8), 0.5)
+    images[:, :, :2, :2] = 0.0
+    return images
+
+
+def forward_for(targets: dict[str, th.Tensor], decoded: dict[str, th.Tensor], latent_dim: int = 3) -> AERRForward:
+    batch = next(iter(targets.values())).shape[0]
+    zeros = th.zeros(batch, latent_dim)
+    out = AERRDecoded(decoded, th.zeros(batch, 1), th.zeros(batch, 1), th.zeros(batch, len(LAGS), latent_dim))
+    return AERRForward(targets, zeros, DiagGaussian(zeros, zeros), zeros, out, {})
+
+
+def loss_terms(forward: AERRForward, obs_balance: float) -> dict[str, th.Tensor]:
+    batch = forward.latents.shape[0]
+    return aerr_loss(
+        forward,
+        prev_actions=th.zeros(batch, 1),
+        firsts=th.zeros(batch, 1),
+        context=th.zeros(batch, len(LAGS), 3),
+        context_known=th.ones(batch, len(LAGS)),
+        lags=LAGS,
+        betas={},
+        obs_balance=obs_balance,
+    )
+
+
+def test_balance_weights_mean_one_and_rare_pixels_heavier():
+    images = dock_images()
+    weights = intensity_balance_weights(images, 0.5)
+    assert weights.shape == images.shape and not weights.requires_grad
+    th.testing.assert_close(weights.mean(), th.tensor(1.0))
+    dock, grey = weights[:, :, :2, :2], weights[:, :, 2:, 2:]
+    # shares 1/16 and 15/16: the weight ratio is (15/16 / 1/16) ** 0.5 = sqrt(15)
+    th.testing.assert_close(dock.max() / grey.max(), th.tensor(15.0**0.5))
+    assert th.all(intensity_balance_weights(images, 0.0) == 1.0)
+
+
+def test_balance_exponent_one_gives_each_intensity_the_same_total_weight():
+    images = dock_images()
+    weights = intensity_balance_weights(images, 1.0)
+    th.testing.assert_close(weights[images == 0.0].sum(), weights[images == 0.5].sum())
+
+
+def test_plain_observation_term_is_half_the_summed_squared_error():
+    targets = dock_images()
+    decoded = th.full_like(targets, 0.5)  # the dock is missed: error 0.5 on 4 pixels per frame
+    terms = loss_terms(forward_for({"obs": targets}, {"obs": decoded}), obs_balance=0.0)
+    th.testing.assert_close(terms["recon_obs"], th.tensor(0.5 * 4 * 0.25))
+    assert "recon_obs_plain" not in terms
+
+
+def test_balanced_term_weighs_a_missed_dock_more_and_logs_the_plain_one():
+    targets = dock_images()
+    missed_dock = forward_for({"obs": targets}, {"obs": th.full_like(targets, 0.5)})
+    missed_wall = targets.clone()
+    missed_wall[:, :, 4:6, 4:6] = 0.0  # the same summed squared error, on 4 grey pixels
+    plain = loss_terms(missed_dock, 0.0)["recon_obs"]
+    balanced = loss_terms(missed_dock, 0.5)
+    th.testing.assert_close(balanced["recon_obs_plain"], plain)
+    assert balanced["recon_obs"] > 2 * plain
+    on_wall = loss_terms(forward_for({"obs": targets}, {"obs": missed_wall}), 0.5)
+    th.testing.assert_close(on_wall["recon_obs_plain"], plain)
+    assert on_wall["recon_obs"] < plain
+
+
+def test_balance_leaves_vector_parts_alone():
+    targets = {"vec": th.zeros(4, 5)}
+    forward = forward_for(targets, {"vec": th.ones(4, 5)})
+    th.testing.assert_close(loss_terms(forward, 1.0)["recon_obs"], loss_terms(forward, 0.0)["recon_obs"])
+
+
+@pytest.mark.parametrize("value", [-0.5, float("nan"), True])
+def test_bad_obs_balance_is_refused(value):
+    with pytest.raises(ValueError, match="obs_balance"):
+        SAC(AERRPolicy, BitMemoryEnv(), policy_kwargs=dict(obs_balance=value), device="cpu")
+
+
+def test_balanced_training_logs_both_terms_and_saves_the_setting(tmp_path):
+    policy_kwargs = dict(
+        latent_dim=8,
+        lags=LAGS,
+        encoder_net_arch=[16],
+        decoder_net_arch=[16],
+        prior_net_arch=[16],
+        net_arch=[16],
+        image_channels=(4, 4, 4, 4),
+        features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4, 4)),
+        obs_balance=0.5,
+    )
+    env = gym.make("RoombaDock-v0", image_size=36)
+    model = SAC(AERRPolicy, env, policy_kwargs=policy_kwargs, learning_starts=40, batch_size=8, seed=0, device="cpu")
+    model.learn(60)
+    logged = model.logger.name_to_value
+    assert np.isfinite(logged["aerr/recon_obs"]) and np.isfinite(logged["aerr/recon_obs_plain"])
+    model.save(tmp_path / "balanced")
+    assert SAC.load(tmp_path / "balanced", device="cpu").policy.obs_balance == 0.5
