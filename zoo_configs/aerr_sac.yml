@@ -30,6 +30,8 @@ RoombaDock-v0:                 # [paper] 84x84 grayscale front camera (envs/: 10
   # latent_dim=512 [paper: "two vectors of length 512", mean and log std]; lags [paper: Z_{t-1},
   # Z_{t-2}, Z_{t-4}, ..., Z_{t-32}]; priors: all three, the paper's "combined" system [paper];
   # beta=0.01 [choice: AERRPolicy's default, the paper gives none]; forward_uses_action [DESIGN 1];
+  # obs_balance is left at 0, the paper's plain reconstruction; the CPU-scale config uses 1.0, without
+  # which the 36 px latent left out the dock (zoo_configs/aerr_sac_cpu.yml; untried at 84 px).
   # critic_trains_encoder=False: the representation is task-independent [paper, DESIGN 1];
   # features_dim=512: the trunk's "4 convolution layers with ReLU ... and a fully connected
   # layer" [paper] is AERRCnnExtractor; net_arch [SB3].

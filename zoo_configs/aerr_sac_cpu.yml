@@ -36,6 +36,7 @@ RoombaDock-v0:
     net_arch=[128, 128],
     latent_bound=3.0,
     aerr_learning_rate=1e-3,
+    obs_balance=1.0,
   )"
   # lags and priors as the paper [paper]; latent 64 (paper 512), MLPs of 128 (AERRPolicy default
   # 512), decoder filters halved, trunk features 128 (paper-scale 512): [measured] cost above.
@@ -51,5 +52,11 @@ RoombaDock-v0:
   # well (SAC-AE's encoder/decoder rate), recon_lags 51 -> 19 and recon_obs 13.5 -> 6.0. Unbounded
   # at lr 1e-3 it overflowed. A live unbounded run showed the same growth early (latent norm 26 and
   # recon_lags 130 at 5k steps) before settling.
+  # obs_balance: [measured] not in the paper (docs/results/curves_cpu). With the plain squared error
+  # (obs_balance=0, this file until 2026-12-13) the latent left out the dock, about 1% of a 36 px frame
+  # and its only black pixels: decoded frames showed no dock, and AERR-SAC docked in 0 of 60 final-
+  # evaluation rooms after 140-200k steps (shared-CNN baseline 6 of 60). On a fixed 100k-step buffer,
+  # 6000 updates of a fresh model: mean error on the black pixels 0.31 plain, 0.24 at 0.5, 0.20 at 1.0
+  # (all pixels 0.042, 0.050, 0.081). Live, obs_balance=1.0 docked from 15-20k steps on both seeds.
   # A checkpoint keeps the policy_kwargs it was saved with: rl_zoo3 drops the config's on resume, so
   # runs started before latent_bound was added continue unbounded.
