@@ -552,7 +552,7 @@ def plot(out: Path) -> Path:
     import matplotlib.pyplot as plt
 
     curves = load_curves(out)
-    fig, (ax_time, ax_success, ax_return) = plt.subplots(1, 3, figsize=(16, 4))
+    fig, (ax_time, ax_success, ax_return) = plt.subplots(1, 3, figsize=(16, 4.8))
     for method, seeds in curves.items():
         text = f"{label(method)} ({len(seeds)} seed{'s' if len(seeds) > 1 else ''})"
         for ax, key in ((ax_time, "time_to_dock_capped"), (ax_success, "success_rate"), (ax_return, "mean_reward")):
@@ -567,9 +567,11 @@ def plot(out: Path) -> Path:
     ax_return.set(xlabel="environment steps", ylabel="episode return (shaped)", title="Evaluation return")
     for ax in (ax_time, ax_success, ax_return):
         ax.grid(alpha=0.3)
-    ax_success.legend(fontsize=8)
+    handles, labels = ax_success.get_legend_handles_labels()
+    if handles:  # below the axes, where it hides no curve
+        fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), fontsize=8, frameon=False)
     fig.suptitle("RoombaDock-v0: AERR-SAC and SAC baselines (bold: mean over seeds; thin: each seed)")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.05 * (1 + (len(labels) - 1) // 4), 1, 1))
     path = out / "figure6.png"
     fig.savefig(path, dpi=120)
     plt.close(fig)
