@@ -98,10 +98,13 @@ def aerr_loss(
     recon_obs_plain = th.zeros((), device=prev_actions.device)
     for key, target in forward.observations.items():
         squared_error = (decoded.observations[key] - target.float()).pow(2)
-        recon_obs_plain = recon_obs_plain + 0.5 * squared_error.reshape(batch, -1).sum(1).mean()
+        plain = 0.5 * squared_error.reshape(batch, -1).sum(1).mean()
+        recon_obs_plain = recon_obs_plain + plain
         if obs_balance > 0 and target.dim() == 4:  # an image part [B, C, H, W]
-            squared_error = squared_error * intensity_balance_weights(target.float(), obs_balance)
-        recon_obs = recon_obs + 0.5 * squared_error.reshape(batch, -1).sum(1).mean()
+            balanced = squared_error * intensity_balance_weights(target.float(), obs_balance)
+            recon_obs = recon_obs + 0.5 * balanced.reshape(batch, -1).sum(1).mean()
+        else:
+            recon_obs = recon_obs + plain
     terms["recon_obs"] = recon_obs
     if obs_balance > 0:
         terms["recon_obs_plain"] = recon_obs_plain
