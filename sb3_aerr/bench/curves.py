@@ -568,10 +568,11 @@ def plot(out: Path) -> Path:
     for ax in (ax_time, ax_success, ax_return):
         ax.grid(alpha=0.3)
     handles, labels = ax_success.get_legend_handles_labels()
+    legend_rows = -(-len(labels) // 4)  # four entries a row
     if handles:  # below the axes, where it hides no curve
         fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), fontsize=8, frameon=False)
     fig.suptitle("RoombaDock-v0: AERR-SAC and SAC baselines (bold: mean over seeds; thin: each seed)")
-    fig.tight_layout(rect=(0, 0.05 * (1 + (len(labels) - 1) // 4), 1, 1))
+    fig.tight_layout(rect=(0, 0.05 * legend_rows, 1, 1))
     path = out / "figure6.png"
     fig.savefig(path, dpi=120)
     plt.close(fig)
