@@ -9,6 +9,7 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
+from sb3_aerr.common.torch_layers import validate_obs_lags
 from sb3_aerr.common.type_aliases import AERRReplayBufferSamples, TensorObs
 
 # Row counter of a row never written: far from any real counter minus a lag.
@@ -47,6 +48,8 @@ class AERRReplayBuffer(ReplayBuffer):
         apart from termination (truncated episodes bootstrap from their terminal observation)
     :param refresh_latents: write recomputed latents back (the AERR method); False is an
         ablation that keeps the latents the agent acted on
+    :param obs_lags: lags (a subset of ``lags``) at which samples also carry the past observations
+        ``O_{t-k}`` (vector observations), the recall targets of ``AERRPolicy(obs_lags=...)``
     """
 
     observations: dict[str, np.ndarray]  # type: ignore[assignment]
@@ -63,6 +66,7 @@ class AERRReplayBuffer(ReplayBuffer):
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
         refresh_latents: bool = True,
+        obs_lags: Sequence[int] = (),
     ) -> None:
         # BaseBuffer's set-up only: ReplayBuffer's would allocate a second observation array.
         BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs=n_envs)
@@ -71,6 +75,8 @@ class AERRReplayBuffer(ReplayBuffer):
         self.lags = np.asarray(tuple(lags), dtype=np.int64)
         if self.lags.size == 0 or np.any(self.lags < 1) or np.any(np.diff(self.lags) <= 0):
             raise ValueError(f"lags must be positive and strictly increasing, got {tuple(lags)}")
+        self.obs_lags = validate_obs_lags(obs_lags, tuple(int(k) for k in self.lags), observation_space)
+        self._obs_lag_index = np.array([list(self.lags).index(k) for k in self.obs_lags], dtype=np.int64)
         self.buffer_size = max(buffer_size // n_envs, 1)
         max_lag = int(self.lags[-1])
         if self.buffer_size < max_lag + 2:
@@ -273,6 +279,16 @@ class AERRReplayBuffer(ReplayBuffer):
             raise ValueError("some requested steps have no stored successor")
         context, mask, known = self.context(rows, envs, 0)
         next_context, next_mask, _ = self.context(rows, envs, 1)
+        past_obs, past_known = None, None
+        if self.obs_lags:
+            past_known_np = mask[:, self._obs_lag_index]  # [B, Lo]: O_{t-k} stored in the same episode
+            lag_rows = (rows[:, None] - self.lags[self._obs_lag_index][None, :]) % self.buffer_size  # [B, Lo]
+            past = self._normalize_obs(self.observations_at(lag_rows.ravel(), np.repeat(envs, len(self.obs_lags))), env)
+            flat = np.concatenate(
+                [part.reshape(len(rows), len(self.obs_lags), -1) for part in self._split(past).values()], axis=-1
+            )  # [B, Lo, O]
+            past_obs = self.to_torch((flat * past_known_np[..., None]).astype(np.float32))
+            past_known = self.to_torch(past_known_np.astype(np.float32))
         obs = self._normalize_obs(self.observations_at(rows, envs), env)
         next_obs = self._normalize_obs(self.next_observations_at(rows, envs), env)
         firsts = (self.episode_steps[rows, envs] == 0).astype(np.float32)
@@ -296,6 +312,8 @@ class AERRReplayBuffer(ReplayBuffer):
             positions=rows,
             env_indices=envs,
             next_in_buffer=~self.episode_ends[rows, envs],
+            past_observations=past_obs,
+            past_observations_known=past_known,
         )
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> AERRReplayBufferSamples:  # type: ignore[override]

@@ -126,6 +126,10 @@ def aerr_loss(
     lag_weight: float = 1.0,
     obs_balance: float = 0.0,
     likelihood: Likelihood = "unit",
+    past_observations: th.Tensor | None = None,
+    past_known: th.Tensor | None = None,
+    obs_lags: Sequence[int] = (),
+    recall_weight: float = 1.0,
 ) -> dict[str, th.Tensor]:
     """
     The AERR loss of a batch of single time steps, as named terms (each a scalar mean over the batch).
@@ -152,8 +156,14 @@ def aerr_loss(
     :param likelihood: ``"unit"`` (the paper), ``"calibrated"`` or ``"calibrated_dims"`` variances, see
         :func:`gaussian_nll`. With a calibrated likelihood, ``mse_obs``, ``mse_action`` and
         ``mse_lags`` (the mean squared errors a dimension, the calibrated variances) are returned too
+    :param past_observations: the stored ``O_{t-k}`` for ``k`` in ``obs_lags`` ``[B, Lo, O]`` (zeros where
+        unknown), when the model reconstructs them (``AERRModel(obs_lags=...)``)
+    :param past_known: 1 where ``O_{t-k}`` is stored in the same episode ``[B, Lo]``
+    :param obs_lags: the lags of ``past_observations``, for the term names
+    :param recall_weight: weight of each past-observation term
     :return: ``loss`` (the total), ``recon_obs``, ``recon_action``, ``recon_first``, ``recon_lag_<k>``
-        for each lag, ``recon_lags`` (their sum) and ``kl_<prior>`` for each prior
+        for each lag, ``recon_lags`` (their sum), with ``obs_lags`` ``recall_obs_<k>`` for each and
+        ``recall_obs`` (their sum), and ``kl_<prior>`` for each prior
     """
     decoded = forward.decoded
     batch = prev_actions.shape[0]
@@ -185,18 +195,32 @@ def aerr_loss(
     for i, lag in enumerate(lags):
         terms[f"recon_lag_{lag}"] = lag_errors[:, i].mean()
     terms["recon_lags"] = lag_errors.sum(1).mean()
+    recall_squared_errors = None
+    if obs_lags:
+        if decoded.past_observations is None or past_observations is None or past_known is None:
+            raise ValueError("obs_lags given, but the decoder or the batch has no past observations")
+        recall_squared_errors = (decoded.past_observations - past_observations).pow(2)  # [B, Lo, O]
+        recall_errors = lag_nll(recall_squared_errors, likelihood, past_known)  # [B, Lo]
+        for i, lag in enumerate(obs_lags):
+            terms[f"recall_obs_{lag}"] = recall_errors[:, i].mean()
+        terms["recall_obs"] = recall_errors.sum(1).mean()
     if likelihood != "unit":
         with th.no_grad():
             n_known = (context_known.sum() * lag_squared_errors.shape[-1]).clamp_min(1.0)
             terms["mse_obs"] = mse_obs
             terms["mse_action"] = action_error.detach().mean()
             terms["mse_lags"] = (lag_squared_errors.detach() * context_known.unsqueeze(-1)).sum() / n_known
+            if recall_squared_errors is not None and past_known is not None:
+                n_recalled = (past_known.sum() * recall_squared_errors.shape[-1]).clamp_min(1.0)
+                terms["mse_recall"] = (recall_squared_errors.detach() * past_known.unsqueeze(-1)).sum() / n_recalled
     total = (
         obs_weight * terms["recon_obs"]
         + action_weight * terms["recon_action"]
         + first_weight * terms["recon_first"]
         + lag_weight * terms["recon_lags"]
     )
+    if obs_lags:
+        total = total + recall_weight * terms["recall_obs"]
     for name, beta in betas.items():
         prior = None if name == "unconditional" else forward.priors[name]
         terms[f"kl_{name}"] = gaussian_kl(forward.posterior, prior).mean()

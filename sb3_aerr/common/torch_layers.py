@@ -94,6 +94,40 @@ def validate_aerr_config(
     return lags, priors
 
 
+def validate_obs_lags(obs_lags: Sequence[int], lags: Sequence[int], observation_space: spaces.Space) -> tuple[int, ...]:
+    """
+    Check ``obs_lags``, the lags at which ``Z_t`` also reconstructs the observation ``O_{t-k}``.
+
+    :param obs_lags: a subset of ``lags`` (the buffer finds ``O_{t-k}`` where it finds ``Z_{t-k}``),
+        strictly increasing; empty for none
+    :param lags: the context lags
+    :param observation_space: must be a vector ``Box`` or a ``Dict`` of vector ``Box`` parts
+    :raises ValueError: naming the bad setting
+    """
+    if isinstance(obs_lags, (str, bytes)) or not isinstance(obs_lags, Sequence):
+        raise ValueError(f"obs_lags must be a sequence of integers, got {obs_lags!r}")
+    obs_lags = tuple(obs_lags)
+    if not all(isinstance(k, int) and not isinstance(k, bool) for k in obs_lags):
+        raise ValueError(f"obs_lags must be integers, got {obs_lags!r}")
+    if any(b <= a for a, b in zip(obs_lags, obs_lags[1:], strict=False)):
+        raise ValueError(f"obs_lags must be strictly increasing, got {obs_lags!r}")
+    missing = [k for k in obs_lags if k not in lags]
+    if missing:
+        raise ValueError(f"obs_lags must be a subset of lags {tuple(lags)}, got {obs_lags!r} ({missing} not in lags)")
+    if obs_lags:
+        for key, part in observation_parts(observation_space).items():
+            if not isinstance(part, spaces.Box) or len(part.shape) > 2 or is_image_space(part, check_channels=False):
+                raise ValueError(
+                    f"obs_lags reconstructs vector observations only; part {key!r} is {part}: use obs_lags=()"
+                )
+    return obs_lags
+
+
+def recall_dim(observation_space: spaces.Space) -> int:
+    """Size of an observation's vector parts, flattened and joined: the ``O_{t-k}`` targets of ``obs_lags``."""
+    return sum(get_flattened_obs_dim(part) for part in observation_parts(observation_space).values())
+
+
 def conv_output_size(size: int, kernel: int, stride: int, padding: int) -> int:
     """Output side of a conv layer."""
     return (size + 2 * padding - kernel) // stride + 1
@@ -291,6 +325,13 @@ class ImageDecoder(nn.Module):
         return out.float()
 
 
+def zero_linear(in_features: int, out_features: int) -> nn.Linear:
+    """A bias-free linear map that starts at zero: a skip path that leaves the network as it was at first."""
+    layer = nn.Linear(in_features, out_features, bias=False)
+    nn.init.zeros_(layer.weight)
+    return layer
+
+
 class GaussianHead(nn.Module):
     """
     An MLP that outputs a diagonal Gaussian over ``Z`` (used for the posterior and the priors).
@@ -301,6 +342,8 @@ class GaussianHead(nn.Module):
     :param activation_fn: activation between hidden layers
     :param mean_bound: if given, the mean is ``b * tanh(m / b)``: within ``[-b, b]`` and close to ``m``
         for ``|m|`` well below ``b``
+    :param linear_skip: add a linear map of the inputs to the mean (zero at initialisation), so that the
+        head can copy or shift its inputs exactly, which an MLP only approximates
     """
 
     def __init__(
@@ -310,14 +353,19 @@ class GaussianHead(nn.Module):
         latent_dim: int,
         activation_fn: type[nn.Module] = nn.ReLU,
         mean_bound: float | None = None,
+        linear_skip: bool = False,
     ) -> None:
         super().__init__()
         self.net = nn.Sequential(*create_mlp(input_dim, 2 * latent_dim, list(net_arch), activation_fn))
         self.latent_dim = latent_dim
         self.mean_bound = mean_bound
+        self.skip = zero_linear(input_dim, latent_dim) if linear_skip else None
 
     def forward(self, inputs: th.Tensor) -> DiagGaussian:
-        return self._gaussian(self.net(inputs))
+        mean, log_std = self.net(inputs).split(self.latent_dim, dim=-1)  # [B, D] each
+        if self.skip is not None:
+            mean = mean + self.skip(inputs)
+        return DiagGaussian(self._bounded(mean), log_std.clamp(LOG_STD_MIN, LOG_STD_MAX))
 
     def mean(self, inputs: th.Tensor) -> th.Tensor:
         """The mean alone: the last layer's log-std rows are skipped (acting reads no more)."""
@@ -326,11 +374,10 @@ class GaussianHead(nn.Module):
         hidden = inputs
         for layer in hidden_layers:
             hidden = layer(hidden)
-        return self._bounded(F.linear(hidden, last.weight[: self.latent_dim], last.bias[: self.latent_dim]))
-
-    def _gaussian(self, outputs: th.Tensor) -> DiagGaussian:
-        mean, log_std = outputs.split(self.latent_dim, dim=-1)  # [B, D] each
-        return DiagGaussian(self._bounded(mean), log_std.clamp(LOG_STD_MIN, LOG_STD_MAX))
+        mean = F.linear(hidden, last.weight[: self.latent_dim], last.bias[: self.latent_dim])
+        if self.skip is not None:
+            mean = mean + self.skip(inputs)
+        return self._bounded(mean)
 
     def _bounded(self, mean: th.Tensor) -> th.Tensor:
         return mean if self.mean_bound is None else self.mean_bound * th.tanh(mean / self.mean_bound)
@@ -363,6 +410,10 @@ class AERRModel(nn.Module):
     :param image_channels: filters of the image decoder's transposed convs
     :param activation_fn: activation of the MLPs
     :param latent_bound: bound of the posterior mean (``None``: unbounded); see ``AERRPolicy``
+    :param linear_skip: give the posterior, the priors and the decoder's vector heads a linear path beside
+        their MLPs (zero at initialisation; see ``AERRPolicy``)
+    :param obs_lags: lags ``k`` (a subset of ``lags``) at which the decoder also reconstructs the vector
+        observation ``O_{t-k}`` itself (see ``AERRPolicy``)
     :param conv_dtype: precision of an image trunk and of the image decoders in training mode:
         ``"float32"``, ``"bfloat16"`` (autocast) or ``"auto"`` (bfloat16 where the device runs it
         natively). In eval mode (acting, the memory tools) they run in float32, which is faster for
@@ -386,9 +437,12 @@ class AERRModel(nn.Module):
         activation_fn: type[nn.Module] = nn.ReLU,
         latent_bound: float | None = None,
         conv_dtype: str = "float32",
+        linear_skip: bool = False,
+        obs_lags: Sequence[int] = (),
     ) -> None:
         super().__init__()
         lags, priors = validate_aerr_config(latent_dim, lags, priors)
+        self.obs_lags = validate_obs_lags(obs_lags, lags, observation_space)
         if conv_dtype not in CONV_DTYPES:
             raise ValueError(f"conv_dtype must be one of {CONV_DTYPES}, got {conv_dtype!r}")
         self.conv_dtype = conv_dtype
@@ -408,7 +462,10 @@ class AERRModel(nn.Module):
         features_dim = features_extractor.features_dim
         # q(Z_t | O_t, A_{t-1}, first_t, Z_{t-k} for k in K)
         posterior_in = features_dim + self.action_dim + 1 + n_lags * latent_dim + n_lags
-        self.posterior = GaussianHead(posterior_in, encoder_net_arch, latent_dim, activation_fn, latent_bound)
+        self.linear_skip = linear_skip
+        self.posterior = GaussianHead(
+            posterior_in, encoder_net_arch, latent_dim, activation_fn, latent_bound, linear_skip
+        )
         # p(X_t, C_t | Z_t): a torso, then one head per part
         self.decoder_torso = nn.Sequential(*create_mlp(latent_dim, -1, list(decoder_net_arch), activation_fn, True))
         hidden = decoder_net_arch[-1] if decoder_net_arch else latent_dim
@@ -428,14 +485,39 @@ class AERRModel(nn.Module):
         self.action_head = nn.Linear(hidden, self.action_dim)  # p(A_{t-1} | Z_t)
         self.first_head = nn.Linear(hidden, 1)  # p(first_t | Z_t), Bernoulli logit
         self.lag_head = nn.Linear(hidden, n_lags * latent_dim)  # p(Z_{t-k} | Z_t), one slice per lag
+        self.recall_dim = recall_dim(observation_space) if self.obs_lags else 0
+        if self.obs_lags:  # p(O_{t-k} | Z_t) for k in obs_lags, the vector parts flattened and joined
+            self.recall_head = nn.Linear(hidden, len(self.obs_lags) * self.recall_dim)
+        # Linear paths Z_t -> the means of the vector parts: a delay line of recent values is then exact.
+        self.decoder_skips = nn.ModuleDict(
+            {
+                name: zero_linear(latent_dim, size)
+                for name, size in (
+                    *(
+                        (f"obs_{key}", get_flattened_obs_dim(part))
+                        for key, part in observation_parts(observation_space).items()
+                        if key not in self.image_keys
+                    ),
+                    ("action", self.action_dim),
+                    ("lags", n_lags * latent_dim),
+                    *((("recall", len(self.obs_lags) * self.recall_dim),) if self.obs_lags else ()),
+                )
+            }
+            if linear_skip
+            else {}
+        )
         # Learned priors (the unconditional one, N(0, I), has no parameters)
         if "forward" in priors:
             # p(Z_t | Z_{t-1}, A_{t-1}) or, without the action, the paper's p(Z_t | Z_{t-1})
             forward_in = latent_dim + 1 + (self.action_dim if forward_uses_action else 0)
-            self.forward_prior_net = GaussianHead(forward_in, prior_net_arch, latent_dim, activation_fn)
+            self.forward_prior_net = GaussianHead(
+                forward_in, prior_net_arch, latent_dim, activation_fn, linear_skip=linear_skip
+            )
         if "associative" in priors:
             # p(Z_t | O_t)
-            self.associative_prior_net = GaussianHead(features_dim, prior_net_arch, latent_dim, activation_fn)
+            self.associative_prior_net = GaussianHead(
+                features_dim, prior_net_arch, latent_dim, activation_fn, linear_skip=linear_skip
+            )
 
     # --- observations -----------------------------------------------------------------
     def preprocess(self, observations: TensorObs) -> dict[str, th.Tensor]:
@@ -510,11 +592,20 @@ class AERRModel(nn.Module):
         hidden = self.decoder_torso(latents)  # [B, H]
         conv_dtype = self.conv_dtype if self.training else "float32"
         observations = {
-            key: head(hidden, conv_dtype) if key in self.image_keys else head(hidden)
+            key: head(hidden, conv_dtype) if key in self.image_keys else self._skip(f"obs_{key}", head(hidden), latents)
             for key, head in self.observation_heads.items()
         }
-        lags = self.lag_head(hidden).view(-1, len(self.lags), self.latent_dim)  # [B, L, D]
-        return AERRDecoded(observations, self.action_head(hidden), self.first_head(hidden), lags)
+        lags = self._skip("lags", self.lag_head(hidden), latents).view(-1, len(self.lags), self.latent_dim)  # [B, L, D]
+        actions = self._skip("action", self.action_head(hidden), latents)
+        recalled = None
+        if self.obs_lags:
+            recalled = self._skip("recall", self.recall_head(hidden), latents)
+            recalled = recalled.view(-1, len(self.obs_lags), self.recall_dim)  # [B, Lo, O]
+        return AERRDecoded(observations, actions, self.first_head(hidden), lags, recalled)
+
+    def _skip(self, name: str, mean: th.Tensor, latents: th.Tensor) -> th.Tensor:
+        """A decoder mean plus its linear path from ``Z_t``, where there is one."""
+        return mean + self.decoder_skips[name](latents) if name in self.decoder_skips else mean
 
     def forward_prior(self, prev_latents: th.Tensor, prev_mask: th.Tensor, prev_actions: th.Tensor) -> DiagGaussian:
         """``p(Z_t | Z_{t-1}, A_{t-1})`` (or ``p(Z_t | Z_{t-1})``); ``prev_mask`` is 0 at an episode start."""

@@ -42,6 +42,9 @@ class AERRReplayBufferSamples(NamedTuple):
     positions: np.ndarray  # buffer rows of t             [B]
     env_indices: np.ndarray  # env columns of t           [B]
     next_in_buffer: np.ndarray  # True where t+1 is a stored step (t is no episode end) [B]
+    # O_{t-k} for k in obs_lags, the vector parts flattened and joined; None without obs_lags [B, Lo, O]
+    past_observations: th.Tensor | None = None
+    past_observations_known: th.Tensor | None = None  # 1 where O_{t-k} is stored in the episode [B, Lo]
 
 
 class AERRMemory(NamedTuple):
@@ -64,6 +67,7 @@ class AERRDecoded(NamedTuple):
     prev_actions: th.Tensor  # mean of A_{t-1}  [B, A]
     first_logits: th.Tensor  # logit of first_t [B, 1]
     lags: th.Tensor  # mean of Z_{t-k} for each lag k [B, L, D]
+    past_observations: th.Tensor | None = None  # mean of O_{t-k} for k in obs_lags [B, Lo, O]
 
 
 class AERRForward(NamedTuple):

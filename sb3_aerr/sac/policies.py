@@ -23,6 +23,7 @@ from sb3_aerr.common.torch_layers import (
     LatentExtractor,
     observation_parts,
     validate_aerr_config,
+    validate_obs_lags,
 )
 from sb3_aerr.common.type_aliases import AERRMemory
 
@@ -51,6 +52,7 @@ IMAGE_DEFAULTS: dict[str, Any] = dict(
     encoder_net_arch=(512,),
     decoder_net_arch=(512,),
     prior_net_arch=(512,),
+    obs_lags=(),
 )
 VECTOR_DEFAULTS: dict[str, Any] = dict(
     latent_dim=32,
@@ -58,6 +60,7 @@ VECTOR_DEFAULTS: dict[str, Any] = dict(
     encoder_net_arch=(256,),
     decoder_net_arch=(256,),
     prior_net_arch=(256,),
+    obs_lags=(),
 )
 
 
@@ -164,6 +167,14 @@ class AERRPolicy(SACPolicy):
     :param sac_input: What the actor and critic are fed: ``"latent"`` (``mu_t``, the paper) or
         ``"latent_obs"`` (``mu_t`` beside the trunk features of ``O_t``, detached: SAC reads the current
         observation directly and the memory for what it lacks)
+    :param linear_skip: Give the posterior, the priors and the decoder's vector heads a linear path beside
+        their MLPs, zero at initialisation. A delay line of recent observations is then exactly
+        representable, which a ReLU MLP only approximates
+    :param obs_lags: Lags ``k``, a subset of ``lags``, at which the decoder also reconstructs the observation
+        ``O_{t-k}`` itself from ``Z_t`` (vector observations only). The lag terms reconstruct ``Z_{t-k}``,
+        the model's own earlier codes, whose precision the loss can trade away; these targets are data.
+        ``None``: by space (:func:`space_defaults`)
+    :param recall_loss_weight: Weight of each ``O_{t-k}`` term of ``obs_lags``
     """
 
     def __init__(
@@ -205,6 +216,9 @@ class AERRPolicy(SACPolicy):
         conv_dtype: str = "float32",
         latent_norm: str = "none",
         sac_input: str = "latent",
+        linear_skip: bool = False,
+        obs_lags: Sequence[int] | None = None,
+        recall_loss_weight: float = 1.0,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"AERRPolicy needs a continuous Box action space, got {action_space}")
@@ -215,6 +229,7 @@ class AERRPolicy(SACPolicy):
         decoder_net_arch = defaults["decoder_net_arch"] if decoder_net_arch is None else decoder_net_arch
         prior_net_arch = defaults["prior_net_arch"] if prior_net_arch is None else prior_net_arch
         lags, priors = validate_aerr_config(latent_dim, lags, priors)
+        obs_lags = validate_obs_lags(defaults["obs_lags"] if obs_lags is None else obs_lags, lags, observation_space)
         if share_features_extractor:
             raise ValueError("AERRPolicy: share_features_extractor does not apply, actor and critic read the latent")
         self.betas = resolve_betas(beta, priors)
@@ -225,6 +240,7 @@ class AERRPolicy(SACPolicy):
                 ("action_loss_weight", action_loss_weight),
                 ("first_loss_weight", first_loss_weight),
                 ("lag_loss_weight", lag_loss_weight),
+                ("recall_loss_weight", recall_loss_weight),
             )
         }
         self.obs_balance = _check_weight("obs_balance", obs_balance)
@@ -297,7 +313,10 @@ class AERRPolicy(SACPolicy):
             conv_dtype=conv_dtype,
             latent_norm=latent_norm,
             sac_input=sac_input,
+            linear_skip=linear_skip,
+            obs_lags=obs_lags,
         )
+        self.obs_lags = obs_lags
         self.latent_dim = latent_dim
         self.lags = lags
         self.priors = priors
@@ -318,6 +337,8 @@ class AERRPolicy(SACPolicy):
             image_channels=image_channels,
             latent_bound=latent_bound,
             conv_dtype=conv_dtype,
+            linear_skip=linear_skip,
+            obs_lags=obs_lags,
         )
         lr = aerr_learning_rate if aerr_learning_rate is not None else lr_schedule(1)
         self.aerr_optimizer = self.optimizer_class(self.aerr.parameters(), lr=lr, **self.optimizer_kwargs)  # type: ignore[call-arg]

@@ -1,0 +1,148 @@
+"""Past-observation targets (``obs_lags``) and the linear skip paths (``linear_skip``) of the AERR model."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+
+from sb3_aerr import SAC, AERRReplayBuffer
+from sb3_aerr.common.losses import aerr_loss, lag_nll
+from sb3_aerr.common.torch_layers import AERRModel, GaussianHead, validate_obs_lags
+from sb3_aerr.common.type_aliases import AERRDecoded, AERRForward, DiagGaussian
+
+OBS_SPACE = spaces.Box(-1000, 1000, (2,), np.float32)
+ACT_SPACE = spaces.Box(-1, 1, (1,), np.float32)
+
+
+def recall_buffer() -> AERRReplayBuffer:
+    """One env, 6 rows, lags (1, 2, 4), obs_lags (1, 2); obs at add k is (k, -k); an episode ends at k = 3."""
+    buffer = AERRReplayBuffer(6, OBS_SPACE, ACT_SPACE, latent_dim=1, lags=(1, 2, 4), obs_lags=(1, 2), device="cpu")
+    for k in range(8):
+        buffer.stage_latents(np.array([[float(k)]], dtype=np.float32))
+        obs = np.array([[k, -k]], dtype=np.float32)
+        buffer.add(obs, obs + 1, np.zeros((1, 1)), np.zeros(1), np.array([k == 3]), [{}])
+    return buffer  # rows hold k = [6, 7, 2, 3, 4, 5]; k = 4 starts the second episode
+
+
+def test_samples_carry_the_past_observations_of_the_same_episode():
+    buffer = recall_buffer()
+    s = buffer.get_steps(np.array([0, 4, 3]), np.array([0, 0, 0]))  # k = 6, 4 (episode start), 3
+    assert s.past_observations is not None and s.past_observations_known is not None
+    assert s.past_observations.shape == (3, 2, 2)
+    np.testing.assert_array_equal(s.past_observations[0].numpy(), [[5, -5], [4, -4]])  # O_{t-1}, O_{t-2}
+    np.testing.assert_array_equal(s.past_observations_known.numpy(), [[1, 1], [0, 0], [1, 0]])
+    np.testing.assert_array_equal(s.past_observations[1].numpy(), 0)  # before the episode start: no target
+    np.testing.assert_array_equal(s.past_observations[2, 0].numpy(), [2, -2])  # k = 1 was overwritten
+    assert not s.past_observations.requires_grad  # data, as the context is: no BPTT
+
+
+def test_no_obs_lags_no_past_observations():
+    buffer = AERRReplayBuffer(6, OBS_SPACE, ACT_SPACE, latent_dim=1, lags=(1, 2), device="cpu")
+    buffer.stage_latents(np.zeros((1, 1), dtype=np.float32))
+    buffer.add(np.zeros((1, 2)), np.ones((1, 2)), np.zeros((1, 1)), np.zeros(1), np.array([True]), [{}])
+    assert buffer.get_steps(np.array([0]), np.array([0])).past_observations is None
+
+
+@pytest.mark.parametrize(
+    ("obs_lags", "space", "match"),
+    [
+        ((3,), OBS_SPACE, "subset of lags"),
+        ((2, 1), OBS_SPACE, "strictly increasing"),
+        ((1.0,), OBS_SPACE, "integers"),
+        ((1,), spaces.Box(0, 255, (1, 36, 36), np.uint8), "vector observations only"),
+        ((1,), spaces.Discrete(3), "vector observations only"),
+    ],
+)
+def test_bad_obs_lags_are_refused(obs_lags, space, match):
+    with pytest.raises(ValueError, match=match):
+        validate_obs_lags(obs_lags, (1, 2), space)
+
+
+def test_policy_refuses_obs_lags_outside_the_lags_and_saves_its_settings(tmp_path):
+    with pytest.raises(ValueError, match="subset of lags"):
+        SAC("AERRPolicy", "Pendulum-P-v0", buffer_size=500, policy_kwargs=dict(lags=(1, 2), obs_lags=(4,)))
+    kwargs = dict(latent_dim=4, lags=(1, 2), obs_lags=(1, 2), linear_skip=True, likelihood="calibrated_dims")
+    model = SAC("AERRPolicy", "Pendulum-P-v0", buffer_size=500, learning_starts=20, policy_kwargs=kwargs, seed=0)
+    assert model.replay_buffer.obs_lags == (1, 2)
+    model.learn(60)
+    logged = model.logger.name_to_value
+    assert {"aerr/recall_obs_1", "aerr/recall_obs_2", "aerr/recall_obs", "aerr/mse_recall"} <= set(logged)
+    assert model.policy.aerr.recall_head.weight.grad is not None
+    model.save(tmp_path / "recall")
+    loaded = SAC.load(tmp_path / "recall", device="cpu")
+    assert loaded.policy.aerr.obs_lags == (1, 2) and loaded.policy.aerr.linear_skip
+    obs = np.zeros((1, 2), dtype=np.float32)
+    np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+
+
+def test_recall_term_is_the_lag_nll_of_the_past_observations():
+    batch, latent_dim = 3, 2
+    targets = th.tensor([[[1.0, 2.0]], [[0.0, 1.0]], [[5.0, 5.0]]])  # [B, Lo=1, O=2]
+    recalled = targets + th.tensor([[[0.1, 0.0]], [[0.0, -0.2]], [[9.0, 9.0]]])
+    known = th.tensor([[1.0], [1.0], [0.0]])  # the third is before the episode start
+    decoded = AERRDecoded(
+        {"obs": th.zeros(batch, 2)}, th.zeros(batch, 1), th.zeros(batch, 1), th.zeros(batch, 1, latent_dim), recalled
+    )
+    posterior = DiagGaussian(th.zeros(batch, latent_dim), th.zeros(batch, latent_dim))
+    forward = AERRForward({"obs": th.zeros(batch, 2)}, th.zeros(batch, 2), posterior, th.zeros(batch, 2), decoded, {})
+    common = dict(
+        prev_actions=th.zeros(batch, 1),
+        firsts=th.zeros(batch, 1),
+        context=th.zeros(batch, 1, latent_dim),
+        context_known=th.ones(batch, 1),
+        lags=(1,),
+        betas={},
+    )
+    for likelihood in ("unit", "calibrated_dims"):
+        terms = aerr_loss(
+            forward, **common, likelihood=likelihood, past_observations=targets, past_known=known, obs_lags=(1,)
+        )
+        expected = lag_nll((recalled - targets).pow(2), likelihood, known).mean()  # type: ignore[arg-type]
+        th.testing.assert_close(terms["recall_obs_1"], expected)
+        without = aerr_loss(forward, **common, likelihood=likelihood)
+        th.testing.assert_close(terms["loss"] - without["loss"], expected)
+    assert float(
+        aerr_loss(forward, **common, past_observations=targets, past_known=known, obs_lags=(1,))["recall_obs"]
+    ) == (pytest.approx(0.5 * (0.01 + 0.04) / 3))  # the unknown third sample counts 0
+    with pytest.raises(ValueError, match="past observations"):
+        aerr_loss(forward, **common, obs_lags=(1,))
+
+
+def test_linear_skip_starts_at_zero_and_can_copy_exactly():
+    th.manual_seed(0)
+    plain, skipped = GaussianHead(3, [8], 2), GaussianHead(3, [8], 2, linear_skip=True)
+    skipped.net.load_state_dict(plain.net.state_dict())
+    inputs = th.randn(5, 3)
+    th.testing.assert_close(skipped(inputs).mean, plain(inputs).mean)  # the skip is zero at first
+    with th.no_grad():  # an MLP of zero output plus the skip copies inputs 0 and 2 exactly
+        skipped.net[-1].weight.zero_()
+        skipped.net[-1].bias.zero_()
+        skipped.skip.weight.copy_(th.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]))
+    th.testing.assert_close(skipped(inputs).mean, inputs[:, [0, 2]])
+    th.testing.assert_close(skipped.mean(inputs), inputs[:, [0, 2]])
+
+
+def test_model_skips_reach_every_vector_head():
+    env = gym.make("Pendulum-P-v0")
+    model = AERRModel(
+        env.observation_space,
+        env.action_space,
+        _flatten(env.observation_space),
+        latent_dim=4,
+        lags=(1, 2),
+        priors=("unconditional", "forward", "associative"),
+        linear_skip=True,
+        obs_lags=(1,),
+    )
+    assert set(model.decoder_skips) == {"obs_obs", "action", "lags", "recall"}
+    assert model.posterior.skip is not None and model.forward_prior_net.skip is not None
+    assert model.associative_prior_net.skip is not None
+    decoded = model.decode(th.randn(3, 4))
+    assert decoded.past_observations is not None and decoded.past_observations.shape == (3, 1, 2)
+
+
+def _flatten(space: spaces.Space):
+    from stable_baselines3.common.torch_layers import FlattenExtractor
+
+    return FlattenExtractor(space)
