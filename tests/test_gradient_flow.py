@@ -8,7 +8,14 @@ from sb3_aerr.bench.tasks import BitMemoryEnv
 
 TINY = dict(latent_dim=8, lags=(1, 2), encoder_net_arch=[16], decoder_net_arch=[16], prior_net_arch=[16], net_arch=[16])
 # AERR loss switched off, so that any change of the encoder comes from SAC's losses
-NO_AERR_LOSS = dict(beta=0.0, obs_loss_weight=0.0, action_loss_weight=0.0, first_loss_weight=0.0, lag_loss_weight=0.0)
+NO_AERR_LOSS = dict(
+    beta=0.0,
+    obs_loss_weight=0.0,
+    action_loss_weight=0.0,
+    first_loss_weight=0.0,
+    lag_loss_weight=0.0,
+    recall_loss_weight=0.0,
+)
 
 
 def model_with(**policy_kwargs) -> SAC:

@@ -53,3 +53,16 @@ def test_aerr_sac_beats_memoryless_sac_on_bit_memory():
     assert aerr_return > -0.75, aerr_return
     assert aerr_return > memoryless_return + 1.0
     assert np.isfinite(aerr.logger.name_to_value["aerr/loss"])
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1800)
+def test_aerr_sac_defaults_learn_pendulum_p():
+    """Issue 11's bar: the stock call on Pendulum observed as (cos, sin) only, 20k steps, one seed."""
+    import envs  # noqa: F401  (registers Pendulum-P-v0)
+
+    model = SAC("AERRPolicy", "Pendulum-P-v0", seed=0).learn(20_000)
+    eval_env = make_vec_env("Pendulum-P-v0", n_envs=1, seed=1_000_000)
+    mean_return, _ = evaluate_policy(model, eval_env, n_eval_episodes=10, deterministic=True)
+    print(f"AERR-SAC on Pendulum-P-v0 after 20k steps: {mean_return:.1f} over 10 episodes")
+    assert mean_return >= -350, mean_return  # full state about -150, memoryless about -1100

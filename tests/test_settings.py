@@ -43,6 +43,22 @@ def test_vector_model_uses_the_vector_defaults_and_saves_them(tmp_path):
     assert loaded.policy.aerr_kwargs["encoder_net_arch"] == VECTOR_DEFAULTS["encoder_net_arch"]
 
 
+def test_vector_objective_defaults_and_the_paper_for_images():
+    vector = SAC("AERRPolicy", "Pendulum-P-v0", buffer_size=500, device="cpu").policy
+    assert vector.likelihood == "calibrated_dims" and vector.loss_weights["lag_loss_weight"] == 0.05
+    assert vector.obs_lags == vector.lags == (1, 2, 4, 8)
+    image = SAC("AERRPolicy", CountingImageEnv(), buffer_size=500, device="cpu", policy_kwargs=TINY_IMAGE).policy
+    assert image.likelihood == "unit" and image.loss_weights["lag_loss_weight"] == 1.0 and image.obs_lags == ()
+    # "lags" follows custom lags; an explicit setting wins over the default
+    custom = SAC("AERRPolicy", "Pendulum-P-v0", buffer_size=500, policy_kwargs=dict(lags=(1, 3))).policy
+    assert custom.obs_lags == (1, 3) and custom.aerr.obs_lags == (1, 3)
+    paper = dict(likelihood="unit", lag_loss_weight=1.0, obs_lags=())
+    model = SAC("AERRPolicy", "Pendulum-P-v0", buffer_size=500, policy_kwargs=paper)
+    assert model.policy.obs_lags == () and model.replay_buffer.obs_lags == () and model.policy.likelihood == "unit"
+    with pytest.raises(ValueError, match="obs_lags"):
+        SAC("AERRPolicy", "Pendulum-P-v0", buffer_size=500, policy_kwargs=dict(obs_lags="all"))
+
+
 def test_explicit_settings_override_the_defaults():
     model = SAC("AERRPolicy", "Pendulum-P-v0", buffer_size=500, policy_kwargs=dict(latent_dim=5, lags=(1, 3)))
     assert model.policy.latent_dim == 5 and model.replay_buffer.latent_dim == 5

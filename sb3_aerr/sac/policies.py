@@ -52,6 +52,9 @@ IMAGE_DEFAULTS: dict[str, Any] = dict(
     encoder_net_arch=(512,),
     decoder_net_arch=(512,),
     prior_net_arch=(512,),
+    # the paper's objective: the lag terms reconstruct the context latents, under unit variances
+    likelihood="unit",
+    lag_loss_weight=1.0,
     obs_lags=(),
 )
 VECTOR_DEFAULTS: dict[str, Any] = dict(
@@ -60,7 +63,12 @@ VECTOR_DEFAULTS: dict[str, Any] = dict(
     encoder_net_arch=(256,),
     decoder_net_arch=(256,),
     prior_net_arch=(256,),
-    obs_lags=(),
+    # Measured on Pendulum-P (docs/results/pomdp): reconstructing the past observations themselves
+    # (data targets) at every lag, per-dimension calibrated variances and lag terms weighted 0.05
+    # took AERR-SAC from no better than memoryless to the full-state oracle's return.
+    likelihood="calibrated_dims",
+    lag_loss_weight=0.05,
+    obs_lags="lags",  # the same as lags
 )
 
 
@@ -72,10 +80,37 @@ def has_image(observation_space: spaces.Space, normalize_images: bool = True) ->
 
 def space_defaults(observation_space: spaces.Space, normalize_images: bool = True) -> dict[str, Any]:
     """
-    The defaults of AERRPolicy's ``latent_dim``, ``lags`` and MLP sizes for an observation space:
-    :data:`IMAGE_DEFAULTS` (the paper's) when it holds an image, else :data:`VECTOR_DEFAULTS`.
+    The defaults of AERRPolicy's settings that depend on the observation space (sizes, lags and the
+    reconstruction objective): :data:`IMAGE_DEFAULTS` (the paper's) when it holds an image, else
+    :data:`VECTOR_DEFAULTS`.
     """
     return dict(IMAGE_DEFAULTS if has_image(observation_space, normalize_images) else VECTOR_DEFAULTS)
+
+
+def resolve_lags(
+    observation_space: spaces.Space,
+    latent_dim: int | None,
+    lags: Sequence[int] | None,
+    obs_lags: Sequence[int] | str | None,
+    priors: Sequence[str] = PRIOR_NAMES,
+    normalize_images: bool = True,
+) -> tuple[int, tuple[int, ...], tuple[int, ...]]:
+    """
+    ``latent_dim``, ``lags`` and ``obs_lags`` as AERRPolicy uses them: ``None`` takes the space's
+    default, ``obs_lags="lags"`` means every lag; each is checked.
+
+    :raises ValueError: naming the bad setting
+    """
+    defaults = space_defaults(observation_space, normalize_images)
+    latent_dim = defaults["latent_dim"] if latent_dim is None else latent_dim
+    lags = defaults["lags"] if lags is None else lags
+    lags, _ = validate_aerr_config(latent_dim, lags, priors)  # type: ignore[arg-type]
+    obs_lags = defaults["obs_lags"] if obs_lags is None else obs_lags
+    if obs_lags == "lags":
+        obs_lags = lags
+    elif isinstance(obs_lags, str):
+        raise ValueError(f"obs_lags must be a sequence of lags, 'lags' or None, got {obs_lags!r}")
+    return latent_dim, lags, validate_obs_lags(obs_lags, lags, observation_space)  # type: ignore[return-value]
 
 
 SAC_INPUTS: tuple[str, ...] = ("latent", "latent_obs")
@@ -202,9 +237,9 @@ class AERRPolicy(SACPolicy):
         obs_loss_weight: float = 1.0,
         action_loss_weight: float = 1.0,
         first_loss_weight: float = 1.0,
-        lag_loss_weight: float = 1.0,
+        lag_loss_weight: float | None = None,
         obs_balance: float = 0.0,
-        likelihood: str = "unit",
+        likelihood: str | None = None,
         forward_uses_action: bool = True,
         critic_trains_encoder: bool = False,
         encoder_net_arch: Sequence[int] | None = None,
@@ -217,19 +252,21 @@ class AERRPolicy(SACPolicy):
         latent_norm: str = "none",
         sac_input: str = "latent",
         linear_skip: bool = False,
-        obs_lags: Sequence[int] | None = None,
+        obs_lags: Sequence[int] | str | None = None,
         recall_loss_weight: float = 1.0,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"AERRPolicy needs a continuous Box action space, got {action_space}")
         defaults = space_defaults(observation_space, normalize_images)
-        latent_dim = defaults["latent_dim"] if latent_dim is None else latent_dim
-        lags = defaults["lags"] if lags is None else lags
+        latent_dim, lags, obs_lags = resolve_lags(
+            observation_space, latent_dim, lags, obs_lags, priors, normalize_images
+        )
+        likelihood = defaults["likelihood"] if likelihood is None else likelihood
+        lag_loss_weight = defaults["lag_loss_weight"] if lag_loss_weight is None else lag_loss_weight
         encoder_net_arch = defaults["encoder_net_arch"] if encoder_net_arch is None else encoder_net_arch
         decoder_net_arch = defaults["decoder_net_arch"] if decoder_net_arch is None else decoder_net_arch
         prior_net_arch = defaults["prior_net_arch"] if prior_net_arch is None else prior_net_arch
         lags, priors = validate_aerr_config(latent_dim, lags, priors)
-        obs_lags = validate_obs_lags(defaults["obs_lags"] if obs_lags is None else obs_lags, lags, observation_space)
         if share_features_extractor:
             raise ValueError("AERRPolicy: share_features_extractor does not apply, actor and critic read the latent")
         self.betas = resolve_betas(beta, priors)

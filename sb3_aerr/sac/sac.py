@@ -17,10 +17,10 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_aerr.common.buffers import AERRReplayBuffer
 from sb3_aerr.common.losses import aerr_loss, sac_actor_loss, sac_critic_loss
-from sb3_aerr.common.torch_layers import PRIOR_NAMES, validate_aerr_config, validate_obs_lags
+from sb3_aerr.common.torch_layers import PRIOR_NAMES
 from sb3_aerr.common.type_aliases import AERRMemory
 from sb3_aerr.sac.baseline import SharedCnnSACPolicy
-from sb3_aerr.sac.policies import AERRPolicy, space_defaults
+from sb3_aerr.sac.policies import AERRPolicy, resolve_lags
 
 SelfSAC = TypeVar("SelfSAC", bound="SAC")
 
@@ -65,12 +65,14 @@ class SAC(SB3SAC):
     def _setup_model(self) -> None:
         if self.uses_aerr:
             kwargs = self.policy_kwargs
-            defaults = space_defaults(self.observation_space, kwargs.get("normalize_images", True))
-            latent_dim = defaults["latent_dim"] if kwargs.get("latent_dim") is None else kwargs["latent_dim"]
-            lags = defaults["lags"] if kwargs.get("lags") is None else kwargs["lags"]
-            lags, _ = validate_aerr_config(latent_dim, lags, kwargs.get("priors", PRIOR_NAMES))
-            obs_lags = defaults["obs_lags"] if kwargs.get("obs_lags") is None else kwargs["obs_lags"]
-            obs_lags = validate_obs_lags(obs_lags, lags, self.observation_space)
+            latent_dim, lags, obs_lags = resolve_lags(
+                self.observation_space,
+                kwargs.get("latent_dim"),
+                kwargs.get("lags"),
+                kwargs.get("obs_lags"),
+                kwargs.get("priors", PRIOR_NAMES),
+                kwargs.get("normalize_images", True),
+            )
             if self.replay_buffer_class is None:
                 self.replay_buffer_class = AERRReplayBuffer  # type: ignore[assignment]
             if not issubclass(self.replay_buffer_class, AERRReplayBuffer):  # type: ignore[arg-type]
@@ -79,7 +81,7 @@ class SAC(SB3SAC):
                 )
             if self.n_steps != 1:
                 raise ValueError(f"AERR-SAC does not support n-step returns, got n_steps={self.n_steps}")
-            buffer_kwargs = {"latent_dim": latent_dim, "lags": lags, "obs_lags": obs_lags}
+            buffer_kwargs: dict[str, Any] = {"latent_dim": latent_dim, "lags": lags, "obs_lags": obs_lags}
             for key, value in buffer_kwargs.items():
                 given = self.replay_buffer_kwargs.get(key, value)
                 if tuple(np.atleast_1d(given)) != tuple(np.atleast_1d(value)):
