@@ -22,6 +22,19 @@ TINY_IMAGE = dict(
 )
 
 
+def tiny_image_model(**policy_kwargs) -> SAC:
+    """A small AERR-SAC on the counting image task, ready to learn a few updates."""
+    return SAC(
+        AERRPolicy,
+        CountingImageEnv(12),
+        learning_starts=30,
+        batch_size=8,
+        policy_kwargs={**TINY_IMAGE, **policy_kwargs},
+        seed=0,
+        device="cpu",
+    )
+
+
 def test_defaults_depend_on_the_observation_space():
     image = gym.spaces.Box(0, 255, (1, 36, 36), np.uint8)
     vector = gym.spaces.Box(-1, 1, (3,), np.float32)
@@ -115,15 +128,7 @@ def test_conv_autocast_modes():
 
 @pytest.mark.parametrize("conv_dtype", ["float32", "bfloat16"])
 def test_image_model_trains_in_each_precision_with_float32_outputs(conv_dtype):
-    model = SAC(
-        AERRPolicy,
-        CountingImageEnv(12),
-        learning_starts=30,
-        batch_size=8,
-        policy_kwargs={**TINY_IMAGE, "conv_dtype": conv_dtype},
-        seed=0,
-        device="cpu",
-    )
+    model = tiny_image_model(conv_dtype=conv_dtype)
     model.learn(50)
     data = model.replay_buffer.sample(4)
     aerr = model.policy.aerr
@@ -137,15 +142,7 @@ def test_image_model_trains_in_each_precision_with_float32_outputs(conv_dtype):
 def test_sac_input_latent_obs_feeds_the_features_beside_the_latent(tmp_path):
     from sb3_aerr.memory import imagine, record_episodes
 
-    model = SAC(
-        AERRPolicy,
-        CountingImageEnv(12),
-        learning_starts=30,
-        batch_size=8,
-        policy_kwargs={**TINY_IMAGE, "sac_input": "latent_obs", "priors": ("unconditional", "forward")},
-        seed=0,
-        device="cpu",
-    )
+    model = tiny_image_model(sac_input="latent_obs", priors=("unconditional", "forward"))
     features_dim = model.policy.aerr.trunk.features_dim
     assert model.actor.features_dim == 8 + features_dim
     model.learn(50)

@@ -112,6 +112,12 @@ def lag_nll(squared_error: th.Tensor, likelihood: Likelihood, known: th.Tensor) 
     return nll * known
 
 
+def _known_mean(squared_error: th.Tensor, known: th.Tensor) -> th.Tensor:
+    """Mean squared error a dimension over the known targets: ``squared_error`` ``[B, L, D]``, ``known`` ``[B, L]``."""
+    n_known = (known.sum() * squared_error.shape[-1]).clamp_min(1.0)
+    return (squared_error.detach() * known.unsqueeze(-1)).sum() / n_known
+
+
 def aerr_loss(
     forward: AERRForward,
     prev_actions: th.Tensor,
@@ -206,13 +212,11 @@ def aerr_loss(
         terms["recall_obs"] = recall_errors.sum(1).mean()
     if likelihood != "unit":
         with th.no_grad():
-            n_known = (context_known.sum() * lag_squared_errors.shape[-1]).clamp_min(1.0)
             terms["mse_obs"] = mse_obs
             terms["mse_action"] = action_error.detach().mean()
-            terms["mse_lags"] = (lag_squared_errors.detach() * context_known.unsqueeze(-1)).sum() / n_known
+            terms["mse_lags"] = _known_mean(lag_squared_errors, context_known)
             if recall_squared_errors is not None and past_known is not None:
-                n_recalled = (past_known.sum() * recall_squared_errors.shape[-1]).clamp_min(1.0)
-                terms["mse_recall"] = (recall_squared_errors.detach() * past_known.unsqueeze(-1)).sum() / n_recalled
+                terms["mse_recall"] = _known_mean(recall_squared_errors, past_known)
     total = (
         obs_weight * terms["recon_obs"]
         + action_weight * terms["recon_action"]

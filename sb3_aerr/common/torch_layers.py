@@ -59,6 +59,20 @@ def conv_autocast(conv_dtype: str, device: th.device) -> Iterator[None]:
         yield
 
 
+def _increasing_integers(name: str, values: Sequence[int], positive: bool = False) -> tuple[int, ...]:
+    """``values`` as a tuple, checked to be a sequence of strictly increasing (and, if asked, positive) integers."""
+    if isinstance(values, (str, bytes)) or not isinstance(values, Sequence):
+        raise ValueError(f"{name} must be a sequence of integers, got {values!r}")
+    values = tuple(values)
+    if not all(isinstance(k, int) and not isinstance(k, bool) for k in values):
+        raise ValueError(f"{name} must be integers, got {values!r}")
+    if positive and any(k < 1 for k in values):
+        raise ValueError(f"{name} must be positive, got {values!r}")
+    if any(b <= a for a, b in zip(values, values[1:], strict=False)):
+        raise ValueError(f"{name} must be strictly increasing, got {values!r}")
+    return values
+
+
 def validate_aerr_config(
     latent_dim: int, lags: Sequence[int], priors: Sequence[str]
 ) -> tuple[tuple[int, ...], tuple[str, ...]]:
@@ -72,15 +86,9 @@ def validate_aerr_config(
     """
     if isinstance(latent_dim, bool) or not isinstance(latent_dim, int) or latent_dim < 1:
         raise ValueError(f"latent_dim must be an integer >= 1, got {latent_dim!r}")
-    if isinstance(lags, (str, bytes)) or not isinstance(lags, Sequence) or len(lags) == 0:
+    lags = _increasing_integers("lags", lags, positive=True)
+    if not lags:
         raise ValueError(f"lags must be a non-empty sequence of integers, got {lags!r}")
-    lags = tuple(lags)
-    if not all(isinstance(k, int) and not isinstance(k, bool) for k in lags):
-        raise ValueError(f"lags must be integers, got {lags!r}")
-    if any(k < 1 for k in lags):
-        raise ValueError(f"lags must be positive, got {lags!r}")
-    if any(b <= a for a, b in zip(lags, lags[1:], strict=False)):
-        raise ValueError(f"lags must be strictly increasing, got {lags!r}")
     if lags[0] != 1:
         raise ValueError(f"lags must start at 1 (the decoder reconstructs Z_(t-1), paper section 3), got {lags!r}")
     if isinstance(priors, str):
@@ -104,13 +112,7 @@ def validate_obs_lags(obs_lags: Sequence[int], lags: Sequence[int], observation_
     :param observation_space: must be a vector ``Box`` or a ``Dict`` of vector ``Box`` parts
     :raises ValueError: naming the bad setting
     """
-    if isinstance(obs_lags, (str, bytes)) or not isinstance(obs_lags, Sequence):
-        raise ValueError(f"obs_lags must be a sequence of integers, got {obs_lags!r}")
-    obs_lags = tuple(obs_lags)
-    if not all(isinstance(k, int) and not isinstance(k, bool) for k in obs_lags):
-        raise ValueError(f"obs_lags must be integers, got {obs_lags!r}")
-    if any(b <= a for a, b in zip(obs_lags, obs_lags[1:], strict=False)):
-        raise ValueError(f"obs_lags must be strictly increasing, got {obs_lags!r}")
+    obs_lags = _increasing_integers("obs_lags", obs_lags)
     missing = [k for k in obs_lags if k not in lags]
     if missing:
         raise ValueError(f"obs_lags must be a subset of lags {tuple(lags)}, got {obs_lags!r} ({missing} not in lags)")
