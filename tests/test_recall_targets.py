@@ -62,6 +62,8 @@ def test_bad_obs_lags_are_refused(obs_lags, space, match):
 def test_policy_refuses_obs_lags_outside_the_lags_and_saves_its_settings(tmp_path):
     with pytest.raises(ValueError, match="subset of lags"):
         SAC("AERRPolicy", "Pendulum-P-v0", buffer_size=500, policy_kwargs=dict(lags=(1, 2), obs_lags=(4,)))
+    with pytest.raises(ValueError, match="linear_skip"):
+        SAC("AERRPolicy", "Pendulum-P-v0", buffer_size=500, policy_kwargs=dict(linear_skip="no"))
     kwargs = dict(latent_dim=4, lags=(1, 2), obs_lags=(1, 2), linear_skip=True, likelihood="calibrated_dims")
     model = SAC("AERRPolicy", "Pendulum-P-v0", buffer_size=500, learning_starts=20, policy_kwargs=kwargs, seed=0)
     assert model.replay_buffer.obs_lags == (1, 2)

@@ -286,6 +286,8 @@ class AERRPolicy(SACPolicy):
         self.likelihood = likelihood
         if aerr_learning_rate is not None and not (aerr_learning_rate > 0 and math.isfinite(aerr_learning_rate)):
             raise ValueError(f"aerr_learning_rate must be a positive number or None, got {aerr_learning_rate!r}")
+        if not isinstance(linear_skip, bool):
+            raise ValueError(f"linear_skip must be True or False, got {linear_skip!r}")
         if sac_input not in SAC_INPUTS:
             raise ValueError(f"sac_input must be one of {SAC_INPUTS}, got {sac_input!r}")
         self.sac_input = sac_input
