@@ -148,3 +148,45 @@ def test_cli_writes_figures_and_metrics(trained, tmp_path):
     assert {"distance_mean", "distance_random"} <= set(metrics["associate"])
     header = (out / "recall_errors.csv").read_text().splitlines()[0]
     assert header.startswith("steps_back,n,mse,psnr,mse_mean_frame")
+
+
+def test_callback_copies_the_training_env_and_logs_at_the_end(tmp_path):
+    from tests.test_settings import TINY_IMAGE
+
+    model = SAC(
+        AERRPolicy,
+        gym.make("RoombaDock-v0", image_size=36),
+        learning_starts=20,
+        batch_size=8,
+        buffer_size=500,
+        policy_kwargs=TINY_IMAGE,
+        seed=0,
+        device="cpu",
+    )
+    model.set_logger(configure(str(tmp_path), ["tensorboard"]))
+    callback = MemoryLogCallback(
+        every_n_steps=1000, n_episodes=1, max_steps_back=4, horizon=2, controller="scripted", max_episode_steps=12
+    )
+    model.learn(30, callback=callback)
+    assert callback.eval_env is not None and callback.eval_env.observation_space.shape == (36, 36, 1)  # the kwargs
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(tmp_path))
+    events.Reload()
+    assert {"memory/recall_strip", "memory/imagine_strip"} <= set(
+        events.Tags()["images"]
+    )  # from the end-of-training log
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        (dict(controller="expert"), "controller must be one of"),
+        (dict(every_n_steps=0), "every_n_steps"),
+        (dict(n_episodes=0), "n_episodes"),
+        (dict(env_kwargs={"image_size": 36}), "env id only"),
+    ],
+)
+def test_callback_refuses_bad_settings(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        MemoryLogCallback(**kwargs)

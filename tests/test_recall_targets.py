@@ -7,7 +7,7 @@ import torch as th
 from gymnasium import spaces
 
 from sb3_aerr import SAC, AERRReplayBuffer
-from sb3_aerr.common.losses import aerr_loss, lag_nll
+from sb3_aerr.common.losses import aerr_loss, gaussian_nll, lag_nll
 from sb3_aerr.common.torch_layers import AERRModel, GaussianHead, validate_obs_lags
 from sb3_aerr.common.type_aliases import AERRDecoded, AERRForward, DiagGaussian
 
@@ -50,8 +50,8 @@ def test_no_obs_lags_no_past_observations():
         ((3,), OBS_SPACE, "subset of lags"),
         ((2, 1), OBS_SPACE, "strictly increasing"),
         ((1.0,), OBS_SPACE, "integers"),
-        ((1,), spaces.Box(0, 255, (1, 36, 36), np.uint8), "vector observations only"),
-        ((1,), spaces.Discrete(3), "vector observations only"),
+        ((1,), spaces.Box(0, 1, (1, 36, 36), np.float32), "vector Box parts and uint8 images"),
+        ((1,), spaces.Discrete(3), "vector Box parts and uint8 images"),
     ],
 )
 def test_bad_obs_lags_are_refused(obs_lags, space, match):
@@ -78,6 +78,18 @@ def test_policy_refuses_obs_lags_outside_the_lags_and_saves_its_settings(tmp_pat
     np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
 
 
+def loss_inputs(batch: int, latent_dim: int) -> dict:
+    """The other inputs of ``aerr_loss``: one lag, zero actions, known zero context, no KL."""
+    return dict(
+        prev_actions=th.zeros(batch, 1),
+        firsts=th.zeros(batch, 1),
+        context=th.zeros(batch, 1, latent_dim),
+        context_known=th.ones(batch, 1),
+        lags=(1,),
+        betas={},
+    )
+
+
 def test_recall_term_is_the_lag_nll_of_the_past_observations():
     batch, latent_dim = 3, 2
     targets = th.tensor([[[1.0, 2.0]], [[0.0, 1.0]], [[5.0, 5.0]]])  # [B, Lo=1, O=2]
@@ -88,14 +100,7 @@ def test_recall_term_is_the_lag_nll_of_the_past_observations():
     )
     posterior = DiagGaussian(th.zeros(batch, latent_dim), th.zeros(batch, latent_dim))
     forward = AERRForward({"obs": th.zeros(batch, 2)}, th.zeros(batch, 2), posterior, th.zeros(batch, 2), decoded, {})
-    common = dict(
-        prev_actions=th.zeros(batch, 1),
-        firsts=th.zeros(batch, 1),
-        context=th.zeros(batch, 1, latent_dim),
-        context_known=th.ones(batch, 1),
-        lags=(1,),
-        betas={},
-    )
+    common = loss_inputs(batch, latent_dim)
     for likelihood in ("unit", "calibrated_dims"):
         terms = aerr_loss(
             forward, **common, likelihood=likelihood, past_observations=targets, past_known=known, obs_lags=(1,)
@@ -148,3 +153,101 @@ def _flatten(space: spaces.Space):
     from stable_baselines3.common.torch_layers import FlattenExtractor
 
     return FlattenExtractor(space)
+
+
+IMAGE_SPACE = spaces.Box(0, 255, (1, 36, 36), np.uint8)
+
+
+def image_recall_buffer() -> AERRReplayBuffer:
+    """One env, 40 rows, lags (1, 2, 4), obs_lags (2, 4); the frame of add k is filled with k; one episode."""
+    buffer = AERRReplayBuffer(40, IMAGE_SPACE, ACT_SPACE, latent_dim=1, lags=(1, 2, 4), obs_lags=(2, 4), device="cpu")
+    for k in range(10):
+        buffer.stage_latents(np.zeros((1, 1), dtype=np.float32))
+        frame = np.full((1, 1, 36, 36), k, dtype=np.uint8)
+        buffer.add(frame, frame + 1, np.zeros((1, 1)), np.zeros(1), np.array([k == 9]), [{}])
+    return buffer
+
+
+def test_image_samples_carry_one_stored_past_frame_a_sample():
+    buffer = image_recall_buffer()
+    np.random.seed(0)
+    rows = np.repeat(np.array([0, 1, 3, 8]), 50)  # t = 0 (no past frame), 1 (none: lag 2 > t), 3 (lag 2 only), 8
+    s = buffer.get_steps(rows, np.zeros_like(rows))
+    assert s.past_observations is None  # no vector part
+    assert s.past_images is not None and s.past_image_lags is not None and s.past_images_known is not None
+    frames = s.past_images["obs"]
+    assert frames.shape == (len(rows), 1, 36, 36) and frames.dtype == th.uint8 and not frames.requires_grad
+    lags = np.array((2, 4))[s.past_image_lags.numpy()]
+    known = s.past_images_known.numpy()
+    np.testing.assert_array_equal(known, rows >= 2)
+    drawn = known == 1
+    np.testing.assert_array_equal(frames[:, 0, 0, 0].numpy()[drawn], (rows - lags)[drawn])  # the frame of t - k
+    np.testing.assert_array_equal(frames.numpy()[~drawn], 0)
+    np.testing.assert_array_equal(lags[rows == 3], 2)  # only lag 2 is stored at t = 3
+    assert set(lags[rows == 8]) == {2, 4}  # both drawn at t = 8
+
+
+def test_recall_image_term_is_the_calibrated_nll_of_the_drawn_frame():
+    batch, latent_dim = 3, 2
+    target = th.rand(batch, 1, 4, 4)
+    recalled = target + 0.1 * th.randn(batch, 1, 4, 4)
+    known = th.tensor([1.0, 1.0, 0.0])
+    decoded = AERRDecoded(
+        {"obs": th.zeros(batch, 1, 4, 4)}, th.zeros(batch, 1), th.zeros(batch, 1), th.zeros(batch, 1, 2)
+    )
+    posterior = DiagGaussian(th.zeros(batch, latent_dim), th.zeros(batch, latent_dim))
+    parts = {"obs": th.zeros(batch, 1, 4, 4)}
+    forward = AERRForward(parts, th.zeros(batch, 2), posterior, th.zeros(batch, 2), decoded, {}, {"obs": recalled})
+    common = loss_inputs(batch, latent_dim)
+    terms = aerr_loss(
+        forward, **common, likelihood="calibrated_dims", past_images={"obs": target}, past_images_known=known
+    )
+    error = (recalled - target).pow(2)
+    expected = gaussian_nll(error, "calibrated", known).mean()  # one shared variance for the image
+    th.testing.assert_close(terms["recall_image"], expected)
+    th.testing.assert_close(terms["mse_recall_image"], error[:2].mean())  # the unknown third is left out
+    plain = AERRForward(parts, th.zeros(batch, 2), posterior, th.zeros(batch, 2), decoded, {})
+    without = aerr_loss(plain, **common, likelihood="calibrated_dims")
+    th.testing.assert_close(terms["loss"] - without["loss"], expected)
+    with pytest.raises(ValueError, match="past_images"):
+        aerr_loss(forward, **common)
+
+
+def test_image_recall_decodes_the_lag_heads_latent_and_trains_it_without_bptt():
+    th.manual_seed(0)
+    from sb3_aerr.common.torch_layers import AERRCnnExtractor
+
+    model = AERRModel(
+        IMAGE_SPACE,
+        ACT_SPACE,
+        AERRCnnExtractor(IMAGE_SPACE, features_dim=16, channels=(4, 4, 4, 4)),
+        latent_dim=3,
+        lags=(1, 2, 4),
+        priors=("unconditional",),
+        encoder_net_arch=(8,),
+        decoder_net_arch=(8,),
+        image_channels=(4, 4, 4, 4),
+        obs_lags=(2, 4),
+    )
+    assert model.recall_image_keys == ("obs",) and model.recall_dim == 0 and not hasattr(model, "recall_head")
+    model.eval()  # no sampling noise in what we compare; the decoder is deterministic either way
+    obs = th.randint(0, 256, (2, 1, 36, 36), dtype=th.uint8)
+    context = th.randn(2, 3, 3)
+    out = model(obs, th.zeros(2, 1), th.zeros(2, 1), context, th.ones(2, 3), th.tensor([0, 1]))
+    assert out.recalled_images is not None
+    lag_latents = th.stack([out.decoded.lags[0, 1], out.decoded.lags[1, 2]])  # Z_{t-2} of sample 0, Z_{t-4} of 1
+    th.testing.assert_close(out.recalled_images["obs"], model.decode_images(lag_latents)["obs"])
+    out.recalled_images["obs"].sum().backward()
+    assert model.lag_head.weight.grad is not None and model.lag_head.weight.grad.abs().sum() > 0
+    assert model.trunk.linear[0].weight.grad is not None and model.trunk.linear[0].weight.grad.abs().sum() > 0
+    assert not context.requires_grad  # the context stays data
+    assert model(obs, th.zeros(2, 1), th.zeros(2, 1), context, th.ones(2, 3)).recalled_images is None
+
+
+def test_image_obs_lags_train_and_log_the_recall_term():
+    from tests.test_settings import tiny_image_model
+
+    model = tiny_image_model(obs_lags="lags", likelihood="calibrated_dims")
+    model.learn(60)
+    values = model.logger.name_to_value
+    assert "aerr/recall_image" in values and np.isfinite(values["aerr/mse_recall_image"])

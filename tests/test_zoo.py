@@ -128,8 +128,12 @@ def test_train_wrapper_300_steps_with_eval_and_save(trained_run: Path) -> None:
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     (run,) = (trained_run.parents[2] / "tb" / "RoombaDock-v0").iterdir()
-    tags = set(EventAccumulator(str(run)).Reload().Tags()["scalars"])
+    events = EventAccumulator(str(run)).Reload()
+    tags = set(events.Tags()["scalars"])
     assert {"rollout/success_rate", "rollout/ep_rew_mean", "eval/success_rate", "eval/mean_reward"} <= tags
+    # the config's MemoryLogCallback logs at the end of training (and every 2500 steps)
+    assert {"memory/recall_strip", "memory/imagine_strip"} <= set(events.Tags()["images"])
+    assert "memory/recall_psnr_4" in tags
     assert "eval/n_docked" in tags  # and eval/time_to_dock, rollout/time_to_dock once something docks
     assert {"aerr/loss", "aerr/staleness", "train/critic_loss"} <= tags
 

@@ -17,6 +17,11 @@ RoombaDock-v0:                 # [paper] 84x84 grayscale front camera (envs/: 10
   tau: 0.005                   # [SB3]
   train_freq: 1                # [SB3] one update per environment step
   gradient_steps: 1            # [SB3]
+  callback:                    # [choice] recall and imagination strips in tensorboard as training goes
+    - sb3_aerr.memory.callbacks.MemoryLogCallback:
+        every_n_steps: 10000
+        n_episodes: 2
+        controller: scripted   # episodes that find the dock, also before the agent can
   policy_kwargs: "dict(
     latent_dim=512,
     lags=(1, 2, 4, 8, 16, 32),

@@ -21,6 +21,11 @@ RoombaDock-v0:
   train_freq: 2                # [measured] one update every 2 steps halves the cost
   gradient_steps: 1
   ent_coef: auto_0.1           # [SAC-AE, DrQ] initial temperature 0.1 (SB3: 1.0); see below
+  callback:                    # [choice] recall and imagination strips in tensorboard as training goes
+    - sb3_aerr.memory.callbacks.MemoryLogCallback:
+        every_n_steps: 2500
+        n_episodes: 2
+        controller: scripted   # episodes that find the dock, also before the agent can
   policy_kwargs: "dict(
     latent_dim=64,
     lags=(1, 2, 4, 8, 16, 32),

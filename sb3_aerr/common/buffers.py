@@ -9,7 +9,7 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
-from sb3_aerr.common.torch_layers import validate_obs_lags
+from sb3_aerr.common.torch_layers import OBS_KEY, recall_dim, recall_image_keys, validate_obs_lags
 from sb3_aerr.common.type_aliases import AERRReplayBufferSamples, TensorObs
 
 # Row counter of a row never written: far from any real counter minus a lag.
@@ -49,7 +49,9 @@ class AERRReplayBuffer(ReplayBuffer):
     :param refresh_latents: write recomputed latents back (the AERR method); False is an
         ablation that keeps the latents the agent acted on
     :param obs_lags: lags (a subset of ``lags``) at which samples also carry the past observations
-        ``O_{t-k}`` (vector observations), the recall targets of ``AERRPolicy(obs_lags=...)``
+        ``O_{t-k}``, the recall targets of ``AERRPolicy(obs_lags=...)``: the vector parts at every
+        such lag, and one frame of each image part a sample, at a lag drawn uniformly among those
+        stored in the same episode
     """
 
     observations: dict[str, np.ndarray]  # type: ignore[assignment]
@@ -77,6 +79,8 @@ class AERRReplayBuffer(ReplayBuffer):
             raise ValueError(f"lags must be positive and strictly increasing, got {tuple(lags)}")
         self.obs_lags = validate_obs_lags(obs_lags, tuple(int(k) for k in self.lags), observation_space)
         self._obs_lag_index = np.array([list(self.lags).index(k) for k in self.obs_lags], dtype=np.int64)
+        self._recall_images = recall_image_keys(observation_space) if self.obs_lags else ()
+        self._recall_vectors = bool(self.obs_lags) and recall_dim(observation_space) > 0
         self.buffer_size = max(buffer_size // n_envs, 1)
         max_lag = int(self.lags[-1])
         if self.buffer_size < max_lag + 2:
@@ -112,6 +116,12 @@ class AERRReplayBuffer(ReplayBuffer):
         self._env_episode_id = np.arange(envs, dtype=np.int64)
         self._next_episode_id: int = envs
         self._staged_latents: np.ndarray | None = None
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # Buffers pickled before image recall: their obs_lags were vector parts only.
+        state.setdefault("_recall_images", ())
+        state.setdefault("_recall_vectors", bool(state.get("obs_lags", ())))
+        self.__dict__.update(state)
 
     # --- writing ----------------------------------------------------------------------
     def stage_latents(self, latents: np.ndarray) -> None:
@@ -280,15 +290,37 @@ class AERRReplayBuffer(ReplayBuffer):
         context, mask, known = self.context(rows, envs, 0)
         next_context, next_mask, _ = self.context(rows, envs, 1)
         past_obs, past_known = None, None
-        if self.obs_lags:
-            past_known_np = mask[:, self._obs_lag_index]  # [B, Lo]: O_{t-k} stored in the same episode
+        past_known_np = mask[:, self._obs_lag_index]  # [B, Lo]: O_{t-k} stored in the same episode
+        if self._recall_vectors:
             lag_rows = (rows[:, None] - self.lags[self._obs_lag_index][None, :]) % self.buffer_size  # [B, Lo]
             past = self._normalize_obs(self.observations_at(lag_rows.ravel(), np.repeat(envs, len(self.obs_lags))), env)
             flat = np.concatenate(
-                [part.reshape(len(rows), len(self.obs_lags), -1) for part in self._split(past).values()], axis=-1
+                [
+                    part.reshape(len(rows), len(self.obs_lags), -1)
+                    for key, part in self._split(past).items()
+                    if (key or OBS_KEY) not in self._recall_images
+                ],
+                axis=-1,
             )  # [B, Lo, O]
             past_obs = self.to_torch((flat * past_known_np[..., None]).astype(np.float32))
             past_known = self.to_torch(past_known_np.astype(np.float32))
+        past_images, past_image_lags, past_images_known = None, None, None
+        if self._recall_images:
+            # one stored lag a sample, uniformly among those in the same episode
+            n_stored = past_known_np.sum(1)  # [B]
+            draw = np.floor(np.random.random(len(rows)) * n_stored)  # [B], in [0, n_stored)
+            choice = np.argmax(np.cumsum(past_known_np, 1) > draw[:, None], axis=1)  # [B], position in obs_lags
+            drawn = n_stored > 0
+            choice[~drawn] = 0
+            frame_rows = (rows - self.lags[self._obs_lag_index][choice]) % self.buffer_size  # [B]
+            frames = self._split(self._normalize_obs(self.observations_at(frame_rows, envs), env))
+            past_images = {
+                key or OBS_KEY: self.to_torch(value * drawn.reshape(-1, *([1] * (value.ndim - 1))).astype(value.dtype))
+                for key, value in frames.items()
+                if (key or OBS_KEY) in self._recall_images
+            }
+            past_image_lags = th.as_tensor(choice, dtype=th.long, device=self.device)
+            past_images_known = self.to_torch(drawn.astype(np.float32))
         obs = self._normalize_obs(self.observations_at(rows, envs), env)
         next_obs = self._normalize_obs(self.next_observations_at(rows, envs), env)
         firsts = (self.episode_steps[rows, envs] == 0).astype(np.float32)
@@ -314,6 +346,9 @@ class AERRReplayBuffer(ReplayBuffer):
             next_in_buffer=~self.episode_ends[rows, envs],
             past_observations=past_obs,
             past_observations_known=past_known,
+            past_images=past_images,
+            past_image_lags=past_image_lags,
+            past_images_known=past_images_known,
         )
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> AERRReplayBufferSamples:  # type: ignore[override]

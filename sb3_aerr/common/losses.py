@@ -136,6 +136,8 @@ def aerr_loss(
     past_known: th.Tensor | None = None,
     obs_lags: Sequence[int] = (),
     recall_weight: float = 1.0,
+    past_images: Mapping[str, th.Tensor] | None = None,
+    past_images_known: th.Tensor | None = None,
 ) -> dict[str, th.Tensor]:
     """
     The AERR loss of a batch of single time steps, as named terms (each a scalar mean over the batch).
@@ -166,10 +168,15 @@ def aerr_loss(
         unknown), when the model reconstructs them (``AERRModel(obs_lags=...)``)
     :param past_known: 1 where ``O_{t-k}`` is stored in the same episode ``[B, Lo]``
     :param obs_lags: the lags of ``past_observations``, for the term names
-    :param recall_weight: weight of each past-observation term
+    :param recall_weight: weight of each past-observation term (and of the past-frame term)
+    :param past_images: for image parts with ``obs_lags``: one stored past frame ``O_{t-k}`` a sample
+        (the decoder's scale, e.g. [0, 1]), the target of ``forward.recalled_images`` ``[B, C, H, W]``
+    :param past_images_known: 1 where a past frame was drawn ``[B]``
     :return: ``loss`` (the total), ``recon_obs``, ``recon_action``, ``recon_first``, ``recon_lag_<k>``
         for each lag, ``recon_lags`` (their sum), with ``obs_lags`` ``recall_obs_<k>`` for each and
-        ``recall_obs`` (their sum), and ``kl_<prior>`` for each prior
+        ``recall_obs`` (their sum) for vector parts and ``recall_image`` (the image NLL of the drawn
+        past frame, an estimate of the mean over the stored lags) for image parts, and
+        ``kl_<prior>`` for each prior
     """
     decoded = forward.decoded
     batch = prev_actions.shape[0]
@@ -202,14 +209,29 @@ def aerr_loss(
         terms[f"recon_lag_{lag}"] = lag_errors[:, i].mean()
     terms["recon_lags"] = lag_errors.sum(1).mean()
     recall_squared_errors = None
-    if obs_lags:
-        if decoded.past_observations is None or past_observations is None or past_known is None:
-            raise ValueError("obs_lags given, but the decoder or the batch has no past observations")
+    if obs_lags and decoded.past_observations is not None:  # vector parts (image parts: recalled_images)
+        if past_observations is None or past_known is None:
+            raise ValueError("the decoder recalls past observations (obs_lags), but the batch has none")
         recall_squared_errors = (decoded.past_observations - past_observations).pow(2)  # [B, Lo, O]
         recall_errors = lag_nll(recall_squared_errors, likelihood, past_known)  # [B, Lo]
         for i, lag in enumerate(obs_lags):
             terms[f"recall_obs_{lag}"] = recall_errors[:, i].mean()
         terms["recall_obs"] = recall_errors.sum(1).mean()
+    recall_image_mse = None
+    if forward.recalled_images is not None:
+        if past_images is None or past_images_known is None:
+            raise ValueError("the forward pass recalled past frames, but the batch has no past_images")
+        terms["recall_image"] = th.zeros((), device=prev_actions.device)
+        recall_image_mse = th.zeros((), device=prev_actions.device)
+        for key, recalled in forward.recalled_images.items():
+            frame_error = (recalled - past_images[key].float()).pow(2)  # [B, C, H, W]
+            part_likelihood = "calibrated" if likelihood == "calibrated_dims" else likelihood
+            nll = gaussian_nll(frame_error, part_likelihood, past_images_known)  # type: ignore[arg-type]
+            terms["recall_image"] = terms["recall_image"] + nll.mean()
+            per_sample = frame_error.detach().flatten(1).mean(1)  # [B]
+            recall_image_mse = recall_image_mse + (
+                per_sample * past_images_known
+            ).sum() / past_images_known.sum().clamp_min(1.0)
     if likelihood != "unit":
         with th.no_grad():
             terms["mse_obs"] = mse_obs
@@ -217,14 +239,18 @@ def aerr_loss(
             terms["mse_lags"] = _known_mean(lag_squared_errors, context_known)
             if recall_squared_errors is not None and past_known is not None:
                 terms["mse_recall"] = _known_mean(recall_squared_errors, past_known)
+            if recall_image_mse is not None:
+                terms["mse_recall_image"] = recall_image_mse
     total = (
         obs_weight * terms["recon_obs"]
         + action_weight * terms["recon_action"]
         + first_weight * terms["recon_first"]
         + lag_weight * terms["recon_lags"]
     )
-    if obs_lags:
+    if "recall_obs" in terms:
         total = total + recall_weight * terms["recall_obs"]
+    if "recall_image" in terms:
+        total = total + recall_weight * terms["recall_image"]
     for name, beta in betas.items():
         prior = None if name == "unconditional" else forward.priors[name]
         terms[f"kl_{name}"] = gaussian_kl(forward.posterior, prior).mean()

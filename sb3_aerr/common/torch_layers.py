@@ -109,7 +109,7 @@ def validate_obs_lags(obs_lags: Sequence[int], lags: Sequence[int], observation_
     :param obs_lags: a subset of ``lags`` (the buffer finds ``O_{t-k}`` where it finds ``Z_{t-k}``),
         strictly increasing; empty for none
     :param lags: the context lags
-    :param observation_space: must be a vector ``Box`` or a ``Dict`` of vector ``Box`` parts
+    :param observation_space: a ``Box`` (vector or uint8 channel-first image) or a ``Dict`` of them
     :raises ValueError: naming the bad setting
     """
     obs_lags = _increasing_integers("obs_lags", obs_lags)
@@ -118,16 +118,35 @@ def validate_obs_lags(obs_lags: Sequence[int], lags: Sequence[int], observation_
         raise ValueError(f"obs_lags must be a subset of lags {tuple(lags)}, got {obs_lags!r} ({missing} not in lags)")
     if obs_lags:
         for key, part in observation_parts(observation_space).items():
-            if not isinstance(part, spaces.Box) or len(part.shape) > 2 or is_image_space(part, check_channels=False):
+            image = isinstance(part, spaces.Box) and is_image_space(part, check_channels=False)
+            if not isinstance(part, spaces.Box) or (len(part.shape) > 2 and not image):
                 raise ValueError(
-                    f"obs_lags reconstructs vector observations only; part {key!r} is {part}: use obs_lags=()"
+                    f"obs_lags reconstructs vector Box parts and uint8 images; part {key!r} is {part}: use obs_lags=()"
                 )
     return obs_lags
 
 
+def recall_image_keys(observation_space: spaces.Space) -> tuple[str, ...]:
+    """
+    Keys of the image parts (uint8, channel-first) among :func:`observation_parts`: with ``obs_lags``
+    their ``O_{t-k}`` is drawn by the image decoder from the lag head's ``Z_{t-k}``.
+    """
+    return tuple(
+        key
+        for key, part in observation_parts(observation_space).items()
+        if isinstance(part, spaces.Box) and is_image_space(part, check_channels=False)
+    )
+
+
 def recall_dim(observation_space: spaces.Space) -> int:
-    """Size of an observation's vector parts, flattened and joined: the ``O_{t-k}`` targets of ``obs_lags``."""
-    return sum(get_flattened_obs_dim(part) for part in observation_parts(observation_space).values())
+    """
+    Size of an observation's vector parts, flattened and joined: the ``O_{t-k}`` targets of
+    ``obs_lags`` that the recall head reconstructs (image parts excluded, see :func:`recall_image_keys`).
+    """
+    images = recall_image_keys(observation_space)
+    return sum(
+        get_flattened_obs_dim(part) for key, part in observation_parts(observation_space).items() if key not in images
+    )
 
 
 def conv_output_size(size: int, kernel: int, stride: int, padding: int) -> int:
@@ -135,15 +154,47 @@ def conv_output_size(size: int, kernel: int, stride: int, padding: int) -> int:
     return (size + 2 * padding - kernel) // stride + 1
 
 
-def conv_spec(height: int, width: int) -> list[tuple[int, int, int]]:
+ConvLayers = Sequence[Sequence[int]]
+
+
+def validate_conv_layers(conv_layers: ConvLayers) -> tuple[tuple[int, ...], ...]:
     """
-    ``(kernel, stride, padding)`` of the trunk's conv layers for an image size. A 3x3 layer is
-    unpadded while its input is at least 5 a side (84 px: 20, 9, 7, 5), and padded below that,
-    so that small images (36 px, SB3's floor) stay valid.
+    Check an image trunk's layers: each ``(kernel, stride)`` (padding by :func:`conv_spec`'s rule)
+    or ``(kernel, stride, padding)``, positive kernel and stride, padding >= 0.
+    """
+    if isinstance(conv_layers, str) or not isinstance(conv_layers, Sequence) or not conv_layers:
+        raise ValueError(f"conv_layers must be a non-empty list of [kernel, stride(, padding)], got {conv_layers!r}")
+    checked = []
+    for layer in conv_layers:
+        if (
+            isinstance(layer, str)
+            or not isinstance(layer, Sequence)
+            or len(layer) not in (2, 3)
+            or not all(isinstance(v, int) and not isinstance(v, bool) for v in layer)
+            or layer[0] < 1
+            or layer[1] < 1
+            or (len(layer) == 3 and layer[2] < 0)
+        ):
+            raise ValueError(
+                f"conv_layers: each layer must be [kernel, stride] or [kernel, stride, padding] of integers "
+                f"(kernel, stride >= 1, padding >= 0), got {layer!r} in {conv_layers!r}"
+            )
+        checked.append(tuple(int(v) for v in layer))
+    return tuple(checked)
+
+
+def conv_spec(height: int, width: int, conv_layers: ConvLayers = CONV_LAYERS) -> list[tuple[int, int, int]]:
+    """
+    ``(kernel, stride, padding)`` of the trunk's conv layers for an image size. A layer given as
+    ``(kernel, stride)`` is unpadded, except a 3x3 layer whose input is under 5 a side (84 px with
+    the default layers: 20, 9, 7, 5), padded by 1 so that small images (36 px, SB3's floor) stay
+    valid; ``(kernel, stride, padding)`` sets the padding.
     """
     spec = []
-    for kernel, stride in CONV_LAYERS:
-        padding = 1 if kernel == 3 and min(height, width) < 5 else 0
+    for layer in validate_conv_layers(conv_layers):
+        kernel, stride = layer[:2]
+        default_padding = 1 if kernel == 3 and min(height, width) < 5 else 0
+        padding = layer[2] if len(layer) == 3 else default_padding
         spec.append((kernel, stride, padding))
         height = conv_output_size(height, kernel, stride, padding)
         width = conv_output_size(width, kernel, stride, padding)
@@ -157,8 +208,10 @@ class AERRCnnExtractor(BaseFeaturesExtractor):
 
     :param observation_space: a channel-first image ``Box``
     :param features_dim: size of the output features
-    :param channels: filters of the four conv layers
+    :param channels: filters of the conv layers, one entry a layer
     :param normalized_image: whether the image is already in [0, 1] (SB3 convention)
+    :param conv_layers: ``(kernel, stride)`` or ``(kernel, stride, padding)`` of each conv layer
+        (default :data:`CONV_LAYERS`, NatureCNN-like; see :func:`conv_spec`)
     """
 
     def __init__(
@@ -167,23 +220,27 @@ class AERRCnnExtractor(BaseFeaturesExtractor):
         features_dim: int = 512,
         channels: Sequence[int] = (32, 64, 64, 64),
         normalized_image: bool = False,
+        conv_layers: ConvLayers = CONV_LAYERS,
     ) -> None:
         if not is_image_space(observation_space, check_channels=False, normalized_image=normalized_image):
             raise ValueError(f"AERRCnnExtractor needs a channel-first image Box, got {observation_space}")
-        if len(channels) != len(CONV_LAYERS):
-            raise ValueError(f"channels must have {len(CONV_LAYERS)} entries, got {channels!r}")
+        conv_layers = validate_conv_layers(conv_layers)
+        if len(channels) != len(conv_layers):
+            raise ValueError(f"channels must have {len(conv_layers)} entries (one a conv layer), got {channels!r}")
         super().__init__(observation_space, features_dim)
         n_input_channels, height, width = observation_space.shape
         layers: list[nn.Module] = []
         in_channels = n_input_channels
-        for out_channels, (kernel, stride, padding) in zip(channels, conv_spec(height, width), strict=True):
+        spec = conv_spec(height, width, conv_layers)
+        for out_channels, (kernel, stride, padding) in zip(channels, spec, strict=True):
             layers += [nn.Conv2d(in_channels, out_channels, kernel, stride, padding), nn.ReLU()]
             height = conv_output_size(height, kernel, stride, padding)
             width = conv_output_size(width, kernel, stride, padding)
             in_channels = out_channels
         if height < 1 or width < 1:
             raise ValueError(
-                f"image {observation_space.shape} is too small for AERRCnnExtractor (at least 36 px a side)"
+                f"image {observation_space.shape} is too small for AERRCnnExtractor's layers {spec} "
+                "(the default layers need at least 36 px a side)"
             )
         self.cnn = nn.Sequential(*layers, nn.Flatten())
         self.linear = nn.Sequential(nn.Linear(in_channels * height * width, features_dim), nn.ReLU())
@@ -279,6 +336,7 @@ class ImageDecoder(nn.Module):
     :param image_shape: channel-first ``(C, H, W)``
     :param channels: filters, as in the trunk (reversed here)
     :param bounded: squash the mean into [0, 1] (images normalised by SB3's preprocessing)
+    :param conv_layers: the trunk's conv layers, mirrored (see :class:`AERRCnnExtractor`)
     """
 
     def __init__(
@@ -287,11 +345,14 @@ class ImageDecoder(nn.Module):
         image_shape: tuple[int, ...],
         channels: Sequence[int] = (32, 64, 64, 64),
         bounded: bool = True,
+        conv_layers: ConvLayers = CONV_LAYERS,
     ) -> None:
         super().__init__()
         n_channels, height, width = image_shape
         sizes = [(height, width)]
-        spec = conv_spec(height, width)
+        spec = conv_spec(height, width, conv_layers)
+        if len(channels) != len(spec):
+            raise ValueError(f"image_channels must have {len(spec)} entries (one a conv layer), got {channels!r}")
         for kernel, stride, padding in spec:
             h, w = sizes[-1]
             sizes.append((conv_output_size(h, kernel, stride, padding), conv_output_size(w, kernel, stride, padding)))
@@ -410,6 +471,7 @@ class AERRModel(nn.Module):
         the paper's ``p(Z_t | Z_{t-1})`` (False)
     :param normalize_images: divide images by 255 (SB3 convention)
     :param image_channels: filters of the image decoder's transposed convs
+    :param conv_layers: the image trunk's conv layers, which the image decoder mirrors
     :param activation_fn: activation of the MLPs
     :param latent_bound: bound of the posterior mean (``None``: unbounded); see ``AERRPolicy``
     :param linear_skip: give the posterior, the priors and the decoder's vector heads a linear path beside
@@ -441,6 +503,7 @@ class AERRModel(nn.Module):
         conv_dtype: str = "float32",
         linear_skip: bool = False,
         obs_lags: Sequence[int] = (),
+        conv_layers: ConvLayers = CONV_LAYERS,
     ) -> None:
         super().__init__()
         lags, priors = validate_aerr_config(latent_dim, lags, priors)
@@ -480,7 +543,9 @@ class AERRModel(nn.Module):
         for key, part in observation_parts(observation_space).items():
             if key in self.image_keys:
                 assert isinstance(part, spaces.Box)
-                observation_heads[key] = ImageDecoder(hidden, part.shape, image_channels, bounded=normalize_images)
+                observation_heads[key] = ImageDecoder(
+                    hidden, part.shape, image_channels, bounded=normalize_images, conv_layers=conv_layers
+                )
             else:  # a vector (or one-hot) part, flattened
                 observation_heads[key] = nn.Linear(hidden, get_flattened_obs_dim(part))
         self.observation_heads = nn.ModuleDict(observation_heads)  # p(O_t | Z_t)
@@ -488,7 +553,9 @@ class AERRModel(nn.Module):
         self.first_head = nn.Linear(hidden, 1)  # p(first_t | Z_t), Bernoulli logit
         self.lag_head = nn.Linear(hidden, n_lags * latent_dim)  # p(Z_{t-k} | Z_t), one slice per lag
         self.recall_dim = recall_dim(observation_space) if self.obs_lags else 0
-        if self.obs_lags:  # p(O_{t-k} | Z_t) for k in obs_lags, the vector parts flattened and joined
+        # Image parts recalled through the lag head and the image decoder: p(O_{t-k} | Z_{t-k}), Z_{t-k} ~ p(. | Z_t)
+        self.recall_image_keys = recall_image_keys(observation_space) if self.obs_lags else ()
+        if self.recall_dim:  # p(O_{t-k} | Z_t) for k in obs_lags, the vector parts flattened and joined
             self.recall_head = nn.Linear(hidden, len(self.obs_lags) * self.recall_dim)
         # Linear paths Z_t -> the means of the vector parts: a delay line of recent values is then exact.
         self.decoder_skips = nn.ModuleDict(
@@ -502,7 +569,7 @@ class AERRModel(nn.Module):
                     ),
                     ("action", self.action_dim),
                     ("lags", n_lags * latent_dim),
-                    *((("recall", len(self.obs_lags) * self.recall_dim),) if self.obs_lags else ()),
+                    *((("recall", len(self.obs_lags) * self.recall_dim),) if self.recall_dim else ()),
                 )
             }
             if linear_skip
@@ -600,7 +667,7 @@ class AERRModel(nn.Module):
         lags = self._skip("lags", self.lag_head(hidden), latents).view(-1, len(self.lags), self.latent_dim)  # [B, L, D]
         actions = self._skip("action", self.action_head(hidden), latents)
         recalled = None
-        if self.obs_lags:
+        if self.recall_dim:
             recalled = self._skip("recall", self.recall_head(hidden), latents)
             recalled = recalled.view(-1, len(self.obs_lags), self.recall_dim)  # [B, Lo, O]
         return AERRDecoded(observations, actions, self.first_head(hidden), lags, recalled)
@@ -632,11 +699,16 @@ class AERRModel(nn.Module):
         firsts: th.Tensor,
         context: th.Tensor,
         context_mask: th.Tensor,
+        recall_lags: th.Tensor | None = None,
     ) -> AERRForward:
         """
         One AERR step on a batch of single time steps: encode, sample ``Z_t`` by the
         reparameterisation trick, decode, and evaluate the learned priors.
         The context is data: it must not require grad (no backpropagation through time).
+
+        :param recall_lags: for image parts with ``obs_lags``: the position in ``obs_lags`` of the lag
+            ``k`` whose frame ``O_{t-k}`` each sample recalls ``[B]`` (long); the lag head's mean of
+            ``Z_{t-k}`` is decoded by the image decoders into ``AERRForward.recalled_images``
         """
         assert not context.requires_grad, "the context C_t is replay data; it must not carry a graph"
         parts = self.preprocess(observations)
@@ -648,4 +720,20 @@ class AERRModel(nn.Module):
             priors["forward"] = self.forward_prior(context[:, 0], context_mask[:, 0], prev_actions)
         if "associative" in self.priors:
             priors["associative"] = self.associative_prior(features)
-        return AERRForward(parts, features, posterior, latents, self.decode(latents), priors)
+        decoded = self.decode(latents)
+        recalled_images = None
+        if self.recall_image_keys and recall_lags is not None:
+            positions = th.as_tensor([self.lags.index(k) for k in self.obs_lags], device=latents.device)[recall_lags]
+            lag_latents = decoded.lags[th.arange(len(positions), device=latents.device), positions]  # Z_{t-k} [B, D]
+            recalled_images = self.decode_images(lag_latents)
+        return AERRForward(parts, features, posterior, latents, decoded, priors, recalled_images)
+
+    def decode_images(self, latents: th.Tensor) -> dict[str, th.Tensor]:
+        """Means of ``p(O | Z)`` for the image parts only (the recall of past frames), ``[B, C, H, W]`` each."""
+        hidden = self.decoder_torso(latents)  # [B, H]
+        conv_dtype = self.conv_dtype if self.training else "float32"
+        return {key: self.observation_heads[key](hidden, conv_dtype) for key in self.image_keys}
+
+    def preprocess_images(self, images: dict[str, th.Tensor]) -> dict[str, th.Tensor]:
+        """Stored image parts (uint8) on the decoder's scale: divided by 255 when ``normalize_images``."""
+        return {key: value.float() / 255.0 if self.normalize_images else value.float() for key, value in images.items()}

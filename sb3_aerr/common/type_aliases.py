@@ -45,6 +45,11 @@ class AERRReplayBufferSamples(NamedTuple):
     # O_{t-k} for k in obs_lags, the vector parts flattened and joined; None without obs_lags [B, Lo, O]
     past_observations: th.Tensor | None = None
     past_observations_known: th.Tensor | None = None  # 1 where O_{t-k} is stored in the episode [B, Lo]
+    # Image parts with obs_lags: one stored past frame O_{t-k} a sample (uint8), k drawn uniformly
+    # among the lags stored in the same episode; zeros where none is             [B, C, H, W]
+    past_images: dict[str, th.Tensor] | None = None
+    past_image_lags: th.Tensor | None = None  # position of the drawn k in obs_lags (long) [B]
+    past_images_known: th.Tensor | None = None  # 1 where a past frame was drawn          [B]
 
 
 class AERRMemory(NamedTuple):
@@ -79,3 +84,5 @@ class AERRForward(NamedTuple):
     latents: th.Tensor  # Z_t ~ q, reparameterised [B, D]
     decoded: AERRDecoded  # p(X_t, C_t | Z_t)
     priors: dict[str, DiagGaussian]  # each enabled learned prior; "unconditional" is N(0, I) and absent here
+    # mean of O_{t-k} for image parts, decoded from the lag head's Z_{t-k}, k drawn per sample [B, C, H, W]
+    recalled_images: dict[str, th.Tensor] | None = None

@@ -1,5 +1,6 @@
 """A training callback that logs the memory tools' strips and metrics to tensorboard."""
 
+import dataclasses
 from collections.abc import Sequence
 from typing import Any
 
@@ -17,10 +18,24 @@ from sb3_aerr.memory.recall import recall
 _IMAGE_EXCLUDE = ("stdout", "log", "json", "csv")
 
 
+CONTROLLER_NAMES: tuple[str, ...] = ("agent", "scripted", "random")
+
+
+def named_controller(name: str, seed: int = 0) -> Controller | None:
+    """``"agent"``: ``None`` (the model acts); ``"scripted"`` / ``"random"``: ``envs.scripted``'s controllers."""
+    if name not in CONTROLLER_NAMES:
+        raise ValueError(f"controller must be one of {CONTROLLER_NAMES} or a controller object, got {name!r}")
+    if name == "agent":
+        return None
+    from envs.scripted import RandomController, ScriptedDockingController
+
+    return ScriptedDockingController() if name == "scripted" else RandomController(seed)
+
+
 class MemoryLogCallback(BaseCallback):
     """
-    Every ``every_n_steps`` environment steps, record ``n_episodes`` episodes of ``env`` with
-    the agent, then log to tensorboard:
+    Every ``every_n_steps`` environment steps (and at the end of training), record ``n_episodes``
+    episodes of ``env``, then log to tensorboard:
 
     - ``memory/recall_strip`` (true over recalled frames, figure 1) and, with the forward prior,
       ``memory/imagine_strip`` (true over imagined frames with the true actions, figure 5), as images;
@@ -29,46 +44,72 @@ class MemoryLogCallback(BaseCallback):
       ``memory/mean_frame_mse_<s>`` and ``memory/current_frame_mse_<s>`` for each ``s`` in
       ``log_steps_back``, and ``memory/imagine_mse_<k>`` with ``memory/last_frame_mse_<k>``.
 
-    Images go through SB3's ``logger.Image`` (no moviepy needed).
+    Images go through SB3's ``logger.Image`` (no moviepy needed). In an rl-zoo config::
 
-    :param env: an evaluation env (a Gymnasium env, not a VecEnv) or a registered id
+        callback:
+          - sb3_aerr.memory.callbacks.MemoryLogCallback:
+              every_n_steps: 10000
+              controller: scripted
+
+    :param env: an evaluation env (a Gymnasium env, not a VecEnv), a registered id, or ``None``:
+        a new env made from the training env's spec (its id and kwargs, e.g. the image size)
     :param every_n_steps: environment steps between two logs
     :param n_episodes: episodes recorded each time
     :param max_steps_back: steps back recalled
     :param horizon: steps imagined (0: no imagination)
     :param log_steps_back: steps back logged as scalars
-    :param controller: who acts in the recorded episodes (``None``: the agent, deterministic)
+    :param controller: who acts in the recorded episodes: ``None`` or ``"agent"`` (the agent,
+        deterministic), ``"scripted"`` (the scripted docking controller: episodes that show the dock
+        before the agent can find it), ``"random"``, or a controller object
     :param max_episode_steps: cut recorded episodes after this many steps
     :param seed: seed of the recorded episodes
+    :param env_kwargs: keyword arguments of ``gym.make`` when ``env`` is an id
+    :param log_at_end: log once more when training ends
     :param verbose: verbosity level
     """
 
     def __init__(
         self,
-        env: gym.Env | str,
+        env: gym.Env | str | None = None,
         every_n_steps: int = 10_000,
         n_episodes: int = 2,
         max_steps_back: int = 32,
         horizon: int = 8,
         log_steps_back: Sequence[int] = (1, 4, 16, 32),
-        controller: Controller | None = None,
+        controller: Controller | str | None = None,
         max_episode_steps: int | None = None,
         seed: int = 0,
+        env_kwargs: dict[str, Any] | None = None,
+        log_at_end: bool = True,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose=verbose)
-        if every_n_steps < 1:
-            raise ValueError(f"every_n_steps must be at least 1, got {every_n_steps}")
-        self.eval_env = gym.make(env) if isinstance(env, str) else env
+        if not (isinstance(every_n_steps, int) and every_n_steps >= 1):
+            raise ValueError(f"every_n_steps must be an integer of at least 1, got {every_n_steps!r}")
+        if not (isinstance(n_episodes, int) and n_episodes >= 1):
+            raise ValueError(f"n_episodes must be an integer of at least 1, got {n_episodes!r}")
+        if env_kwargs and not isinstance(env, str):
+            raise ValueError("env_kwargs applies to an env id only")
+        self.eval_env: gym.Env | None = gym.make(env, **(env_kwargs or {})) if isinstance(env, str) else env
         self.every_n_steps = every_n_steps
         self.n_episodes = n_episodes
         self.max_steps_back = max_steps_back
         self.horizon = horizon
         self.log_steps_back = tuple(log_steps_back)
-        self.controller = controller
+        self.controller = named_controller(controller, seed) if isinstance(controller, str) else controller
         self.max_episode_steps = max_episode_steps
         self.seed = seed
+        self.log_at_end = log_at_end
         self._last_log = 0
+
+    def _init_callback(self) -> None:
+        aerr_policy(self.model)  # a clear error for a model without AERR
+        if self.eval_env is None:
+            spec = self.training_env.get_attr("spec", [0])[0]
+            if spec is None:
+                raise ValueError("MemoryLogCallback: the training env has no spec to copy; pass env=")
+            # the registered env with its kwargs, without the wrappers added after gym.make (Monitor)
+            self.eval_env = gym.make(dataclasses.replace(spec, additional_wrappers=()))
 
     def _on_step(self) -> bool:
         if self.num_timesteps - self._last_log >= self.every_n_steps:
@@ -76,9 +117,16 @@ class MemoryLogCallback(BaseCallback):
             self.log_memory()
         return True
 
+    def _on_training_end(self) -> None:
+        if self.log_at_end and self.num_timesteps > self._last_log:
+            self._last_log = self.num_timesteps
+            self.log_memory()
+            self.logger.dump(self.num_timesteps)
+
     def log_memory(self) -> dict[str, Any]:
         """Record episodes and log the strips and metrics now; returns the metric tables."""
         model = self.model
+        assert self.eval_env is not None, "the callback is not initialised (call it through learn())"
         records = record_episodes(
             model, self.eval_env, self.n_episodes, self.controller, seed=self.seed, max_steps=self.max_episode_steps
         )

@@ -15,6 +15,7 @@ from torch import nn
 
 from sb3_aerr.common.losses import LIKELIHOODS
 from sb3_aerr.common.torch_layers import (
+    CONV_LAYERS,
     DEFAULT_LAGS,
     DEFAULT_LATENT_DIM,
     PRIOR_NAMES,
@@ -23,6 +24,7 @@ from sb3_aerr.common.torch_layers import (
     LatentExtractor,
     observation_parts,
     validate_aerr_config,
+    validate_conv_layers,
     validate_obs_lags,
 )
 from sb3_aerr.common.type_aliases import AERRMemory
@@ -206,10 +208,17 @@ class AERRPolicy(SACPolicy):
         their MLPs, zero at initialisation. A delay line of recent observations is then exactly
         representable, which a ReLU MLP only approximates
     :param obs_lags: Lags ``k``, a subset of ``lags``, at which the decoder also reconstructs the observation
-        ``O_{t-k}`` itself from ``Z_t`` (vector observations only). The lag terms reconstruct ``Z_{t-k}``,
-        the model's own earlier codes, whose precision the loss can trade away; these targets are data.
-        ``None``: by space (:func:`space_defaults`)
-    :param recall_loss_weight: Weight of each ``O_{t-k}`` term of ``obs_lags``
+        ``O_{t-k}`` itself from ``Z_t``. The lag terms reconstruct ``Z_{t-k}``, the model's own earlier
+        codes, whose precision the loss can trade away; these targets are data (replay, no BPTT).
+        Vector parts: a recall head, every such lag. Image parts: the image decoder draws ``O_{t-k}``
+        from the lag head's ``Z_{t-k}`` (the path that recall takes), one lag a sample drawn among those
+        stored in the episode, so one extra decoder pass an update. ``None``: by space (:func:`space_defaults`)
+    :param recall_loss_weight: Weight of each ``O_{t-k}`` term of ``obs_lags`` (and of the past-frame term)
+    :param conv_layers: ``[kernel, stride]`` or ``[kernel, stride, padding]`` of each conv layer of
+        the image trunk (:class:`~sb3_aerr.common.torch_layers.AERRCnnExtractor`), mirrored by the
+        image decoder; ``None``: :data:`~sb3_aerr.common.torch_layers.CONV_LAYERS` (NatureCNN-like,
+        8x8 stride 4 first). ``[[4, 2, 1]] * 4`` halves the image four times and keeps small structure
+        (set ``channels`` and ``image_channels`` to one entry a layer)
     """
 
     def __init__(
@@ -254,6 +263,7 @@ class AERRPolicy(SACPolicy):
         linear_skip: bool = False,
         obs_lags: Sequence[int] | str | None = None,
         recall_loss_weight: float = 1.0,
+        conv_layers: Sequence[Sequence[int]] | None = None,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"AERRPolicy needs a continuous Box action space, got {action_space}")
@@ -301,6 +311,16 @@ class AERRPolicy(SACPolicy):
         trunk_kwargs = dict(features_extractor_kwargs or {})
         if features_extractor_class is AERRCnnExtractor:
             trunk_kwargs.setdefault("normalized_image", not normalize_images)
+            given_twice = conv_layers is not None and "conv_layers" in trunk_kwargs
+            if given_twice and validate_conv_layers(trunk_kwargs["conv_layers"]) != validate_conv_layers(conv_layers):  # type: ignore[arg-type]
+                raise ValueError(
+                    f"AERRPolicy: conv_layers={conv_layers!r} and features_extractor_kwargs['conv_layers']="
+                    f"{trunk_kwargs['conv_layers']!r} differ; give them once, as conv_layers"
+                )
+            if conv_layers is None:
+                conv_layers = trunk_kwargs.get("conv_layers", CONV_LAYERS)
+            trunk_kwargs["conv_layers"] = [list(layer) for layer in validate_conv_layers(conv_layers)]
+        conv_layers = validate_conv_layers(CONV_LAYERS if conv_layers is None else conv_layers)
         trunk = features_extractor_class(observation_space, **trunk_kwargs)
         self.latent_space = spaces.Box(-np.inf, np.inf, (latent_dim,), np.float32)
         # What SAC's actor and critic read: mu_t, or mu_t beside the trunk features of O_t.
@@ -354,6 +374,7 @@ class AERRPolicy(SACPolicy):
             sac_input=sac_input,
             linear_skip=linear_skip,
             obs_lags=obs_lags,
+            conv_layers=[list(layer) for layer in conv_layers],
         )
         self.obs_lags = obs_lags
         self.latent_dim = latent_dim
@@ -378,6 +399,7 @@ class AERRPolicy(SACPolicy):
             conv_dtype=conv_dtype,
             linear_skip=linear_skip,
             obs_lags=obs_lags,
+            conv_layers=conv_layers,
         )
         lr = aerr_learning_rate if aerr_learning_rate is not None else lr_schedule(1)
         self.aerr_optimizer = self.optimizer_class(self.aerr.parameters(), lr=lr, **self.optimizer_kwargs)  # type: ignore[call-arg]

@@ -171,7 +171,9 @@ class SAC(SB3SAC):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
 
             # 1. Representation: one time step of the recurrent CVAE. C_t is replay data, not graph.
-            out = aerr(data.observations, data.prev_actions, data.firsts, data.context, data.context_mask)
+            out = aerr(
+                data.observations, data.prev_actions, data.firsts, data.context, data.context_mask, data.past_image_lags
+            )
             terms = aerr_loss(
                 out,
                 data.prev_actions,
@@ -190,6 +192,8 @@ class SAC(SB3SAC):
                 past_known=data.past_observations_known,
                 obs_lags=aerr.obs_lags,
                 recall_weight=weights["recall_loss_weight"],
+                past_images=None if data.past_images is None else aerr.preprocess_images(data.past_images),
+                past_images_known=data.past_images_known,
             )
             latents = out.posterior.mean  # mu_t with the current encoder [B, D]
 
