@@ -285,3 +285,32 @@ def test_imagine_with_a_policy_on_the_imagined_frames(tiny, episodes):
     out = imagine(tiny, episodes, horizon=3, n_samples=2, actions=bright_left)
     assert seen == [(4, 1, 36, 36)] * 3
     assert set(np.unique(out.actions[..., 0])) <= {-1.0, 1.0}
+
+
+def test_fit_cli_stops_at_the_update_count_and_writes_its_cost(tmp_path):
+    import json
+
+    from sb3_aerr.memory import fit
+
+    tiny = dict(
+        latent_dim=4,
+        lags=[1, 2],
+        features_extractor_kwargs=dict(features_dim=8, channels=[2, 2, 2, 2]),
+        image_channels=[2, 2, 2, 2],
+        encoder_net_arch=[8],
+        decoder_net_arch=[8],
+        prior_net_arch=[8],
+        net_arch=[8],
+    )
+    out = tmp_path / "m.zip"
+    fit.main(
+        ["--env", "RoombaDock64-v0", "--steps", "60", "--updates", "7", "--minutes", "5", "--batch-size", "4"]
+        + ["--policy-kwargs", json.dumps(tiny), "--out", str(out)]
+    )
+    cost = json.loads((tmp_path / "m_fit.json").read_text())
+    assert cost["updates"] == 7 and cost["steps_collected"] == 60 and cost["ms_per_update"] > 0
+    model = SAC.load(out, device="cpu")
+    assert model.policy.latent_dim == 4 and model.observation_space.shape == (1, 64, 64)
+    with pytest.raises(SystemExit) as error:
+        fit.main(["--updates", "0", "--out", str(tmp_path / "x.zip")])
+    assert error.value.code == 2

@@ -143,16 +143,22 @@ def fit(
     log: Any = print,
     save_path: str | None = None,
     save_minutes: float = 10.0,
+    max_updates: int | None = None,
 ) -> int:
     """
-    Run ``model.train`` in chunks of ``chunk`` gradient steps for ``minutes``; returns the steps made.
+    Run ``model.train`` in chunks of ``chunk`` gradient steps for ``minutes`` (or until
+    ``max_updates`` gradient steps, whichever comes first); returns the steps made.
 
     :param save_path: save the model there every ``save_minutes`` (``None``: never)
+    :param max_updates: stop after this many gradient steps (``None``: the time budget alone);
+        a fixed count compares settings fairly on a shared machine, where time is noisy
     """
     now = time.monotonic()
     deadline, next_save = now + 60 * minutes, now + 60 * save_minutes
     steps = 0
-    while time.monotonic() < deadline:
+    while time.monotonic() < deadline and (max_updates is None or steps < max_updates):
+        if max_updates is not None:
+            chunk = min(chunk, max_updates - steps)
         if save_path is not None and time.monotonic() > next_save:
             model.save(save_path)
             next_save += 60 * save_minutes
@@ -178,6 +184,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--steps", type=int, default=20_000, help="environment steps collected")
     parser.add_argument("--action-noise", type=float, default=0.1)
     parser.add_argument("--minutes", type=float, default=30.0, help="wall-clock training budget")
+    parser.add_argument("--updates", type=int, default=None, help="stop after this many updates (default: --minutes)")
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--learning-rate", type=float, default=1e-3)
     parser.add_argument("--policy-kwargs", default=None, help="JSON, merged over SMALL_IMAGE_KWARGS")
@@ -187,6 +194,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--buffer", default=None, help="train on a saved buffer instead of collecting")
     parser.add_argument("--resume", default=None, help="go on training this saved model (with --buffer)")
     args = parser.parse_args(argv)
+    if args.updates is not None and args.updates < 1:
+        parser.error(f"--updates must be at least 1, got {args.updates}")
+    if not args.minutes > 0:
+        parser.error(f"--minutes must be positive, got {args.minutes}")
     th.set_num_threads(1)
     import envs  # noqa: F401 - registers the env ids
     from envs.scripted import ScriptedDockingController
@@ -224,11 +235,37 @@ def main(argv: list[str] | None = None) -> None:
         print(f"refreshed all stored latents in {time.perf_counter() - refresh_start:.0f} s", flush=True)
     if args.save_buffer and not args.buffer:  # the observations, for the references of the memory metrics
         model.save_replay_buffer(os.path.splitext(args.out)[0] + "_buffer.pkl")
-    steps = fit(model, args.minutes, args.batch_size, log=lambda line: print(line, flush=True), save_path=args.out)
+    train_start = time.perf_counter()
+    steps = fit(
+        model,
+        args.minutes,
+        args.batch_size,
+        log=lambda line: print(line, flush=True),
+        save_path=args.out,
+        max_updates=args.updates,
+    )
+    train_seconds = time.perf_counter() - train_start
     model.save(args.out)
     if args.save_buffer:  # with its refreshed latents, to resume from
         model.save_replay_buffer(os.path.splitext(args.out)[0] + "_buffer.pkl")
-    print(f"trained {steps} gradient steps in {time.perf_counter() - start:.0f} s; saved {args.out}")
+    summary = dict(
+        env=args.env,
+        controller=args.controller,
+        steps_collected=model.replay_buffer.size(),
+        updates=steps,
+        batch_size=args.batch_size,
+        train_seconds=round(train_seconds, 1),
+        ms_per_update=round(1000 * train_seconds / max(steps, 1), 1),
+        policy_kwargs=model.policy_kwargs,
+        resumed_from=args.resume,
+        torch_threads=th.get_num_threads(),
+    )
+    with open(os.path.splitext(args.out)[0] + "_fit.json", "w") as handle:  # what the fit cost, for its README
+        json.dump(summary, handle, indent=1, default=str)
+    print(
+        f"trained {steps} gradient steps in {train_seconds:.0f} s ({summary['ms_per_update']:.0f} ms an update; "
+        f"{time.perf_counter() - start:.0f} s in all); saved {args.out}"
+    )
 
 
 if __name__ == "__main__":
