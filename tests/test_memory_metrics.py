@@ -55,6 +55,12 @@ def train_model() -> SAC:
             prior_net_arch=[64],
             net_arch=[8],
             lag_loss_weight=0.1,
+            # the objective and trunk this tiny task was tuned on (the image defaults before 2026-12-15):
+            # with the new ones the decoded first-step flag stays under 0.5 at the episode start here
+            likelihood="unit",
+            obs_lags=(),
+            latent_bound=None,
+            conv_layers=[[8, 4], [4, 2], [3, 1], [3, 1]],
         ),
         seed=1,
         device="cpu",

@@ -305,8 +305,12 @@ def test_fit_cli_stops_at_the_update_count_and_writes_its_cost(tmp_path):
     out = tmp_path / "m.zip"
     fit.main(
         ["--env", "RoombaDock64-v0", "--steps", "60", "--updates", "7", "--minutes", "5", "--batch-size", "4"]
-        + ["--policy-kwargs", json.dumps(tiny), "--out", str(out)]
+        + ["--policy-kwargs", json.dumps(tiny), "--out", str(out), "--release", str(tmp_path / "r.zip")]
     )
+    release = SAC.load(tmp_path / "r.zip", device="cpu")  # smaller: no Adam moments, same weights
+    assert (tmp_path / "r.zip").stat().st_size < out.stat().st_size
+    for a, b in zip(release.policy.parameters(), SAC.load(out, device="cpu").policy.parameters(), strict=True):
+        assert th.equal(a, b)
     cost = json.loads((tmp_path / "m_fit.json").read_text())
     assert cost["updates"] == 7 and cost["steps_collected"] == 60 and cost["ms_per_update"] > 0
     model = SAC.load(out, device="cpu")

@@ -56,12 +56,16 @@ def test_vector_model_uses_the_vector_defaults_and_saves_them(tmp_path):
     assert loaded.policy.aerr_kwargs["encoder_net_arch"] == VECTOR_DEFAULTS["encoder_net_arch"]
 
 
-def test_vector_objective_defaults_and_the_paper_for_images():
+def test_objective_defaults_by_space():
     vector = SAC("AERRPolicy", "Pendulum-P-v0", buffer_size=500, device="cpu").policy
     assert vector.likelihood == "calibrated_dims" and vector.loss_weights["lag_loss_weight"] == 0.05
-    assert vector.obs_lags == vector.lags == (1, 2, 4, 8)
+    assert vector.obs_lags == vector.lags == (1, 2, 4, 8) and vector.aerr.latent_bound is None
     image = SAC("AERRPolicy", CountingImageEnv(), buffer_size=500, device="cpu", policy_kwargs=TINY_IMAGE).policy
-    assert image.likelihood == "unit" and image.loss_weights["lag_loss_weight"] == 1.0 and image.obs_lags == ()
+    assert image.likelihood == "calibrated_dims" and image.loss_weights["lag_loss_weight"] == 1.0
+    assert image.obs_lags == image.lags and image.aerr.recall_image_keys == ("obs",)
+    assert image.aerr.latent_bound == 3.0
+    convs = [m for m in image.aerr.trunk.cnn if isinstance(m, th.nn.Conv2d)]
+    assert [(c.kernel_size[0], c.stride[0], c.padding[0]) for c in convs] == [(4, 2, 1)] * 4
     # "lags" follows custom lags; an explicit setting wins over the default
     custom = SAC("AERRPolicy", "Pendulum-P-v0", buffer_size=500, policy_kwargs=dict(lags=(1, 3))).policy
     assert custom.obs_lags == (1, 3) and custom.aerr.obs_lags == (1, 3)
@@ -176,3 +180,35 @@ def test_posterior_mean_alone_matches_the_full_posterior():
     features = th.randn(3, aerr.trunk.features_dim)
     args = (features, th.zeros(3, aerr.action_dim), th.ones(3, 1), th.randn(3, 2, 8), th.ones(3, 2))
     th.testing.assert_close(aerr.posterior_mean_from_features(*args), aerr.posterior_from_features(*args).mean)
+
+
+def test_a_model_saves_its_resolved_defaults_and_old_image_files_load_as_built(tmp_path):
+    from stable_baselines3.common.save_util import load_from_zip_file, save_to_zip_file
+
+    from sb3_aerr.common.torch_layers import validate_conv_layers
+    from sb3_aerr.sac.policies import LEGACY_IMAGE_DEFAULTS
+    from sb3_aerr.sac.sac import SPACE_DEFAULT_KEYS
+
+    model = SAC("AERRPolicy", CountingImageEnv(), buffer_size=500, device="cpu", policy_kwargs=TINY_IMAGE)
+    assert set(SPACE_DEFAULT_KEYS) <= set(model.policy_kwargs) and model.aerr_save_format == 1
+    assert TINY_IMAGE.keys().isdisjoint({"likelihood", "conv_layers"})  # the caller's dict is not changed
+    # A file as saved before the image defaults changed: the paper's objective and trunk, and policy
+    # kwargs without the space defaults (and no aerr_save_format).
+    objective = ("conv_layers", "likelihood", "lag_loss_weight", "obs_lags", "latent_bound")
+    legacy = {k: LEGACY_IMAGE_DEFAULTS[k] for k in objective}
+    old = SAC("AERRPolicy", CountingImageEnv(), buffer_size=500, device="cpu", policy_kwargs={**TINY_IMAGE, **legacy})
+    old.save(tmp_path / "old.zip")
+    data, params, variables = load_from_zip_file(tmp_path / "old.zip")
+    assert data is not None
+    data.pop("aerr_save_format")
+    data["policy_kwargs"] = dict(TINY_IMAGE)
+    save_to_zip_file(tmp_path / "legacy.zip", data=data, params=params, pytorch_variables=variables)
+    loaded = SAC.load(tmp_path / "legacy.zip", device="cpu")
+    assert (
+        loaded.policy.likelihood == "unit" and loaded.policy.obs_lags == () and loaded.policy.aerr.latent_bound is None
+    )
+    for a, b in zip(loaded.policy.parameters(), old.policy.parameters(), strict=True):
+        assert th.equal(a, b)
+    loaded.save(tmp_path / "again.zip")  # saved again, it records its settings in full
+    again = SAC.load(tmp_path / "again.zip", device="cpu").policy_kwargs["conv_layers"]
+    assert validate_conv_layers(again) == validate_conv_layers(LEGACY_IMAGE_DEFAULTS["conv_layers"])

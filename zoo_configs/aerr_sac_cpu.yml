@@ -63,5 +63,11 @@ RoombaDock-v0:
   # evaluation rooms after 140-200k steps (shared-CNN baseline 6 of 60). On a fixed 100k-step buffer,
   # 6000 updates of a fresh model: mean error on the black pixels 0.31 plain, 0.24 at 0.5, 0.20 at 1.0
   # (all pixels 0.042, 0.050, 0.081). Live, obs_balance=1.0 docked from 15-20k steps on both seeds.
+  # The trunk, decoder layers and objective are AERRPolicy's image defaults (from 2026-12-15; the
+  # sharp-recall ablations, docs/results/recall): four 4x4 stride-2 conv layers, a calibrated
+  # image variance, past frames recalled from the lag head as data targets, latent bound 3. The
+  # docking curves of docs/results/curves_cpu ran before, on the paper's objective and the
+  # NatureCNN-like trunk; to run that configuration again add to policy_kwargs:
+  #   conv_layers=[[8, 4], [4, 2], [3, 1], [3, 1]], likelihood='unit', obs_lags=()
   # A checkpoint keeps the policy_kwargs it was saved with: rl_zoo3 drops the config's on resume, so
   # runs started before latent_bound was added continue unbounded.

@@ -24,11 +24,13 @@ from stable_baselines3.common.logger import configure
 
 from sb3_aerr.memory.episodes import Controller, aerr_policy, as_model_obs, parts_to_tensor, seeded
 
-# A CPU-sized configuration for 64 px images (the paper's is 512-d with 32-64 filters).
+# A CPU-sized configuration for 64 px images (the paper's is 512-d with 32-64 filters); the
+# objective and the stride-2 layers are AERRPolicy's image defaults. Measured in
+# docs/results/recall: about 200 ms an update at batch 64 on one thread here.
 SMALL_IMAGE_KWARGS: dict[str, Any] = dict(
     latent_dim=128,
-    features_extractor_kwargs=dict(features_dim=256, channels=(16, 32, 32, 32)),
-    image_channels=(16, 32, 32, 32),
+    features_extractor_kwargs=dict(features_dim=256, channels=(16, 32, 64, 128)),
+    image_channels=(16, 32, 64, 128),
     encoder_net_arch=[256],
     decoder_net_arch=[256],
     prior_net_arch=[256],
@@ -177,6 +179,21 @@ def fit(
     return steps
 
 
+def save_release(model: Any, path: str) -> None:
+    """
+    Save ``model`` for sharing (``pretrained/``): the same zip as ``model.save``, loadable by
+    ``SAC.load``, with every optimizer's moment estimates dropped (Adam's state, twice the
+    parameters' size, is rebuilt from zero if training goes on). Call it last: it clears them in
+    ``model`` too.
+    """
+    optimizers = [model.policy.aerr_optimizer, model.actor.optimizer, model.critic.optimizer]
+    if getattr(model, "ent_coef_optimizer", None) is not None:
+        optimizers.append(model.ent_coef_optimizer)
+    for optimizer in optimizers:
+        optimizer.state.clear()
+    model.save(path)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="RoombaDock64-v0")
@@ -193,6 +210,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--save-buffer", action="store_true", help="save the collected buffer (OUT_buffer.pkl)")
     parser.add_argument("--buffer", default=None, help="train on a saved buffer instead of collecting")
     parser.add_argument("--resume", default=None, help="go on training this saved model (with --buffer)")
+    parser.add_argument(
+        "--release", default=None, help="also save a copy without optimizer state here, for sharing (see save_release)"
+    )
     args = parser.parse_args(argv)
     if args.updates is not None and args.updates < 1:
         parser.error(f"--updates must be at least 1, got {args.updates}")
@@ -262,6 +282,8 @@ def main(argv: list[str] | None = None) -> None:
     )
     with open(os.path.splitext(args.out)[0] + "_fit.json", "w") as handle:  # what the fit cost, for its README
         json.dump(summary, handle, indent=1, default=str)
+    if args.release:
+        save_release(model, args.release)
     print(
         f"trained {steps} gradient steps in {train_seconds:.0f} s ({summary['ms_per_update']:.0f} ms an update; "
         f"{time.perf_counter() - start:.0f} s in all); saved {args.out}"

@@ -42,9 +42,11 @@ def _batch_size(observation: PyTorchObs) -> int:
 
 
 # Defaults of AERRPolicy that depend on the observation space (as SB3 picks its extractor by space).
-# Images: the paper's sizes. Vectors: a latent and MLPs sized to the observation, at most 2x SB3's
-# SAC("MlpPolicy") per update (the speed issue), and the settings that measured best on the POMDP
-# benchmark (docs/results/pomdp).
+# Images: the paper's sizes, with the trunk and objective that measured best on the sharp-recall
+# ablations (docs/results/recall). Vectors: a latent and MLPs sized to the observation, at most 2x
+# SB3's SAC("MlpPolicy") per update (the speed issue), and the settings that measured best on the
+# POMDP benchmark (docs/results/pomdp).
+STRIDE2_LAYERS: tuple[tuple[int, int, int], ...] = ((4, 2, 1),) * 4
 IMAGE_DEFAULTS: dict[str, Any] = dict(
     latent_dim=DEFAULT_LATENT_DIM,
     lags=DEFAULT_LAGS,
@@ -54,11 +56,27 @@ IMAGE_DEFAULTS: dict[str, Any] = dict(
     encoder_net_arch=(512,),
     decoder_net_arch=(512,),
     prior_net_arch=(512,),
-    # the paper's objective: the lag terms reconstruct the context latents, under unit variances
-    likelihood="unit",
+    # Measured on held-out RoombaDock episodes (docs/results/recall): four 4x4 stride-2 layers keep
+    # the dock's small structure that an 8x8 stride-4 first layer loses (+6 dB on the current frame
+    # at equal updates); a shared calibrated variance for the image (sigma-VAE) so that the pixels are
+    # not swamped by the lag and KL terms; past frames O_{t-k} decoded from the lag head's Z_{t-k} as
+    # data targets; a bounded latent, without which these fits grew it without end.
+    conv_layers=STRIDE2_LAYERS,
+    likelihood="calibrated_dims",
     lag_loss_weight=1.0,
-    obs_lags=(),
+    obs_lags="lags",
+    latent_bound=3.0,
 )
+# What image models were built with before 2026-12-15 (the paper's objective and the NatureCNN-like
+# trunk): a checkpoint saved then, without these keys in its policy_kwargs, loads with them.
+LEGACY_IMAGE_DEFAULTS: dict[str, Any] = {
+    **IMAGE_DEFAULTS,
+    "conv_layers": CONV_LAYERS,
+    "likelihood": "unit",
+    "lag_loss_weight": 1.0,
+    "obs_lags": (),
+    "latent_bound": None,
+}
 VECTOR_DEFAULTS: dict[str, Any] = dict(
     latent_dim=32,
     lags=(1, 2, 4, 8),
@@ -71,6 +89,8 @@ VECTOR_DEFAULTS: dict[str, Any] = dict(
     likelihood="calibrated_dims",
     lag_loss_weight=0.05,
     obs_lags="lags",  # the same as lags
+    conv_layers=None,  # no image part
+    latent_bound=None,
 )
 
 
@@ -80,13 +100,20 @@ def has_image(observation_space: spaces.Space, normalize_images: bool = True) ->
     return any(is_image_space(part, check_channels=False, normalized_image=not normalize_images) for part in parts)
 
 
-def space_defaults(observation_space: spaces.Space, normalize_images: bool = True) -> dict[str, Any]:
+def space_defaults(
+    observation_space: spaces.Space, normalize_images: bool = True, legacy: bool = False
+) -> dict[str, Any]:
     """
-    The defaults of AERRPolicy's settings that depend on the observation space (sizes, lags and the
-    reconstruction objective): :data:`IMAGE_DEFAULTS` (the paper's) when it holds an image, else
-    :data:`VECTOR_DEFAULTS`.
+    The defaults of AERRPolicy's settings that depend on the observation space (sizes, lags, the
+    image layers and the reconstruction objective): :data:`IMAGE_DEFAULTS` when it holds an image,
+    else :data:`VECTOR_DEFAULTS`.
+
+    :param legacy: for images, :data:`LEGACY_IMAGE_DEFAULTS` (what checkpoints saved before these
+        defaults were built with)
     """
-    return dict(IMAGE_DEFAULTS if has_image(observation_space, normalize_images) else VECTOR_DEFAULTS)
+    if has_image(observation_space, normalize_images):
+        return dict(LEGACY_IMAGE_DEFAULTS if legacy else IMAGE_DEFAULTS)
+    return dict(VECTOR_DEFAULTS)
 
 
 def resolve_lags(
@@ -169,7 +196,8 @@ class AERRPolicy(SACPolicy):
     :param obs_loss_weight: Weight of the observation reconstruction term
     :param action_loss_weight: Weight of the previous-action reconstruction term
     :param first_loss_weight: Weight of the first-step reconstruction term
-    :param lag_loss_weight: Weight of each context-latent reconstruction term
+    :param lag_loss_weight: Weight of each context-latent reconstruction term (``None``: by space,
+        1 for images, 0.05 for vectors)
     :param obs_balance: Exponent of the intensity-balanced image reconstruction
         (:func:`~sb3_aerr.common.losses.intensity_balance_weights`): 0 is the plain squared error;
         above 0, pixels of rare intensities (a small dark dock) weigh more. Not in the paper
@@ -177,7 +205,8 @@ class AERRPolicy(SACPolicy):
         the summed squared error), ``"calibrated"`` (one variance per part, set to the batch's mean
         squared error as in sigma-VAE, so that the loss keeps paying for precision) or
         ``"calibrated_dims"`` (one per dimension for vector parts and lags); see
-        :func:`~sb3_aerr.common.losses.gaussian_nll`
+        :func:`~sb3_aerr.common.losses.gaussian_nll`. ``None``: by space, ``"calibrated_dims"`` for
+        both (images before 2026-12-15: ``"unit"``)
     :param forward_uses_action: The forward prior conditions on ``A_{t-1}`` (needed to imagine
         under another policy); False gives the paper's ``p(Z_t | Z_{t-1})``
     :param critic_trains_encoder: Let the critic's loss reach the encoder (SAC-AE / DrQ
@@ -190,8 +219,10 @@ class AERRPolicy(SACPolicy):
     :param image_channels: Filters of the image decoder's transposed convs
     :param aerr_learning_rate: Learning rate of the VAE; ``None`` follows ``lr_schedule``
     :param latent_bound: Bound ``b`` of the posterior mean, ``mu = b * tanh(m / b)``; ``None`` leaves it
-        unbounded. Refreshed latents are written back and read again as context and lag targets,
-        and nothing but the KL terms limits their scale, so they can grow update after update
+        unbounded; ``"auto"``: by space (3 for images, unbounded for vectors). Refreshed latents are
+        written back and read again as context and lag targets, and nothing but the KL terms limits
+        their scale, so they can grow update after update (with a calibrated likelihood the KL weighs
+        little, and unbounded image fits grew the latent norm past 130)
     :param conv_dtype: Precision of the image trunk and image decoder in updates: ``"float32"`` (default),
         ``"bfloat16"`` (autocast; losses, latents and SAC stay float32) or ``"auto"`` (bfloat16 where the
         device runs it natively: CUDA with bf16, or a CPU with AMX or AVX512-BF16; else float32). Acting
@@ -218,7 +249,8 @@ class AERRPolicy(SACPolicy):
         the image trunk (:class:`~sb3_aerr.common.torch_layers.AERRCnnExtractor`), mirrored by the
         image decoder; ``None``: :data:`~sb3_aerr.common.torch_layers.CONV_LAYERS` (NatureCNN-like,
         8x8 stride 4 first). ``[[4, 2, 1]] * 4`` halves the image four times and keeps small structure
-        (set ``channels`` and ``image_channels`` to one entry a layer)
+        (set ``channels`` and ``image_channels`` to one entry a layer). ``None``: by space, for images
+        four 4x4 stride-2 layers (:data:`STRIDE2_LAYERS`; before 2026-12-15 ``CONV_LAYERS``)
     """
 
     def __init__(
@@ -256,7 +288,7 @@ class AERRPolicy(SACPolicy):
         prior_net_arch: Sequence[int] | None = None,
         image_channels: Sequence[int] = (32, 64, 64, 64),
         aerr_learning_rate: float | None = None,
-        latent_bound: float | None = None,
+        latent_bound: float | str | None = "auto",
         conv_dtype: str = "float32",
         latent_norm: str = "none",
         sac_input: str = "latent",
@@ -276,6 +308,11 @@ class AERRPolicy(SACPolicy):
         encoder_net_arch = defaults["encoder_net_arch"] if encoder_net_arch is None else encoder_net_arch
         decoder_net_arch = defaults["decoder_net_arch"] if decoder_net_arch is None else decoder_net_arch
         prior_net_arch = defaults["prior_net_arch"] if prior_net_arch is None else prior_net_arch
+        if isinstance(latent_bound, str):
+            if latent_bound != "auto":
+                raise ValueError(f"latent_bound must be a positive number, None or 'auto', got {latent_bound!r}")
+            latent_bound = defaults["latent_bound"]
+        assert latent_bound is None or isinstance(latent_bound, (int, float)), latent_bound
         lags, priors = validate_aerr_config(latent_dim, lags, priors)
         if share_features_extractor:
             raise ValueError("AERRPolicy: share_features_extractor does not apply, actor and critic read the latent")
@@ -318,9 +355,11 @@ class AERRPolicy(SACPolicy):
                     f"{trunk_kwargs['conv_layers']!r} differ; give them once, as conv_layers"
                 )
             if conv_layers is None:
-                conv_layers = trunk_kwargs.get("conv_layers", CONV_LAYERS)
+                conv_layers = trunk_kwargs.get("conv_layers", defaults["conv_layers"] or CONV_LAYERS)
             trunk_kwargs["conv_layers"] = [list(layer) for layer in validate_conv_layers(conv_layers)]
-        conv_layers = validate_conv_layers(CONV_LAYERS if conv_layers is None else conv_layers)
+        if conv_layers is None:
+            conv_layers = defaults["conv_layers"] or CONV_LAYERS
+        conv_layers = validate_conv_layers(conv_layers)
         trunk = features_extractor_class(observation_space, **trunk_kwargs)
         self.latent_space = spaces.Box(-np.inf, np.inf, (latent_dim,), np.float32)
         # What SAC's actor and critic read: mu_t, or mu_t beside the trunk features of O_t.

@@ -20,9 +20,28 @@ from sb3_aerr.common.losses import aerr_loss, sac_actor_loss, sac_critic_loss
 from sb3_aerr.common.torch_layers import PRIOR_NAMES
 from sb3_aerr.common.type_aliases import AERRMemory
 from sb3_aerr.sac.baseline import SharedCnnSACPolicy
-from sb3_aerr.sac.policies import AERRPolicy, resolve_lags
+from sb3_aerr.sac.policies import AERRPolicy, resolve_lags, space_defaults
 
 SelfSAC = TypeVar("SelfSAC", bound="SAC")
+
+# Settings of AERRPolicy whose defaults depend on the observation space (and changed over time):
+# a model writes their resolved values into its policy_kwargs, so that a saved file rebuilds the
+# same networks whatever the defaults of a later version.
+SPACE_DEFAULT_KEYS: tuple[str, ...] = (
+    "latent_dim",
+    "lags",
+    "encoder_net_arch",
+    "decoder_net_arch",
+    "prior_net_arch",
+    "likelihood",
+    "lag_loss_weight",
+    "obs_lags",
+    "conv_layers",
+    "latent_bound",
+)
+# 1: the policy_kwargs hold every space default (files saved from 2026-12-15 on); 0: before, when an
+# image model's missing settings meant the defaults of then (policies.LEGACY_IMAGE_DEFAULTS).
+AERR_SAVE_FORMAT = 1
 
 
 class SAC(SB3SAC):
@@ -61,9 +80,28 @@ class SAC(SB3SAC):
         """Whether the policy is an AERR policy."""
         return isinstance(self.policy_class, type) and issubclass(self.policy_class, AERRPolicy)
 
+    def __init__(
+        self, policy: Any, env: GymEnv | str | None, *args: Any, _init_setup_model: bool = True, **kwargs: Any
+    ):
+        # A new model records its settings in full (_setup_model). SB3's load builds the model with
+        # _init_setup_model=False and then restores the saved attributes, this one among them where
+        # the file has it: a file without it predates the format.
+        self.aerr_save_format = AERR_SAVE_FORMAT if _init_setup_model else 0
+        super().__init__(policy, env, *args, _init_setup_model=_init_setup_model, **kwargs)  # type: ignore[arg-type, misc]
+
     # --- set-up -----------------------------------------------------------------------
     def _setup_model(self) -> None:
         if self.uses_aerr:
+            defaults = space_defaults(
+                self.observation_space,
+                self.policy_kwargs.get("normalize_images", True),
+                legacy=getattr(self, "aerr_save_format", 0) < 1,
+            )
+            self.policy_kwargs = {
+                **{key: defaults[key] for key in SPACE_DEFAULT_KEYS if key not in self.policy_kwargs},
+                **self.policy_kwargs,
+            }
+            self.aerr_save_format = AERR_SAVE_FORMAT
             kwargs = self.policy_kwargs
             latent_dim, lags, obs_lags = resolve_lags(
                 self.observation_space,

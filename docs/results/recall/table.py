@@ -1,0 +1,42 @@
+"""Print the ablation rows of docs/results/recall/runs/*.json as the markdown table of the README."""
+
+import glob
+import json
+import os
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+COLUMNS = (
+    ("updates", "updates"),
+    ("ms_per_update", "ms / update"),
+    ("psnr_all_frames", "every frame, dB"),
+    ("psnr_last_frame", "s = 0, dB"),
+    ("mse_dark_pixels", "dark-pixel MSE"),
+)
+
+
+def row(r: dict) -> str:
+    cells = [f"`{r['name']}`"] + [str(r[key]) for key, _ in COLUMNS]
+    for kind in ("jump", "step"):
+        values = r[kind]
+        cells.append(" / ".join(str(values[s]) for s in ("4", "8", "16", "32")))
+        cells.append(f"**{r[f'{kind}_min']}**")
+    k1 = "beats" if r["imagine_mse"][0] < r["last_frame_mse"][0] else "no"
+    cells.append(f"{r['imagine_mse'][0]} vs {r['last_frame_mse'][0]} ({k1})")
+    return "| " + " | ".join(cells) + " |"
+
+
+def main() -> None:
+    rows = []
+    for path in sorted(glob.glob(os.path.join(HERE, "runs", "*.json"))):
+        with open(path) as handle:
+            rows.append(json.load(handle))
+    header = ["run"] + [title for _, title in COLUMNS]
+    header += ["jump 4/8/16/32", "jump min", "step 4/8/16/32", "step min", "imagine k=1 vs last frame"]
+    print("| " + " | ".join(header) + " |")
+    print("|" + "---|" * len(header))
+    for r in rows:
+        print(row(r))
+
+
+if __name__ == "__main__":
+    main()
