@@ -12,9 +12,10 @@ measured cost an update, so that budgets can be compared in CPU time too), score
 2. ``python -m sb3_aerr.memory``: 20 held-out scripted episodes (seeds 5000-5019), recall from the
    last step 0-32 steps back, step by step and with lag jumps, imagination, strips;
 3. the reconstruction of every held-out step from its own latent (all frames, the last frame, the
-   pixels darker than 0.15, i.e. the dock);
+   pixels darker than 0.15, i.e. the dock), and the dark-pixel error of the frames recalled with
+   lag jumps 0-32 steps back;
 
-and writes one row, ``docs/results/recall/runs/NAME.json``. The model and figures go to
+and writes one row, ``docs/results/recall/ablations/NAME.json``. The model and figures go to
 ``--work/NAME`` (not committed). ``--score-only`` re-scores a fit that is already there.
 """
 
@@ -39,6 +40,7 @@ def frame_scores(model_path: str, env_id: str) -> dict[str, float]:
     from sb3_aerr import SAC
     from sb3_aerr.memory.episodes import aerr_policy, record_episodes
     from sb3_aerr.memory.metrics import psnr
+    from sb3_aerr.memory.recall import recall
 
     model = SAC.load(model_path, device="cpu")
     policy = aerr_policy(model)
@@ -52,7 +54,16 @@ def frame_scores(model_path: str, env_id: str) -> dict[str, float]:
         errors.append(squared.reshape(len(squared), -1).mean(1))
         last.append(errors[-1][-1])
         dark.append(squared[true < 0.15])
+    recalled = recall(model, records, max_steps=32, jump=True, stop_at_first=False)
+    frames = recalled.observations.astype(np.float32) / 255.0  # [B, S, 1, H, W]
+    recall_dark = []
+    for i, record in enumerate(records):
+        for s in recalled.steps_back:
+            if s < record.length:
+                true = record.observations[record.length - 1 - s].astype(np.float32) / 255.0
+                recall_dark.append(((frames[i, s] - true) ** 2)[true < 0.15])
     return {
+        "recall_jump_mse_dark_pixels": round(float(np.concatenate(recall_dark).mean()), 4),
         "psnr_all_frames": round(psnr(float(np.concatenate(errors).mean())), 2),
         "psnr_last_frame": round(psnr(float(np.mean(last))), 2),
         "mse_dark_pixels": round(float(np.concatenate(dark).mean()), 4),
@@ -120,8 +131,8 @@ def main() -> None:
         **recall_scores(memory),
         "seconds": round(time.time() - start),
     }
-    os.makedirs(os.path.join(HERE, "runs"), exist_ok=True)
-    with open(os.path.join(HERE, "runs", f"{args.name}.json"), "w") as handle:
+    os.makedirs(os.path.join(HERE, "ablations"), exist_ok=True)
+    with open(os.path.join(HERE, "ablations", f"{args.name}.json"), "w") as handle:
         json.dump(row, handle, indent=1)
     print(json.dumps(row))
 

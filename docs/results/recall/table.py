@@ -1,4 +1,4 @@
-"""Print the ablation rows of docs/results/recall/runs/*.json as the markdown table of the README."""
+"""Print the ablation rows of docs/results/recall/ablations/*.json as the markdown table of the README."""
 
 import glob
 import json
@@ -11,11 +11,12 @@ COLUMNS = (
     ("psnr_all_frames", "every frame, dB"),
     ("psnr_last_frame", "s = 0, dB"),
     ("mse_dark_pixels", "dark-pixel MSE"),
+    ("recall_jump_mse_dark_pixels", "dark-pixel MSE, recalled 0-32 back"),
 )
 
 
 def row(r: dict) -> str:
-    cells = [f"`{r['name']}`"] + [str(r[key]) for key, _ in COLUMNS]
+    cells = [f"`{r['name']}`"] + [str(r.get(key, "-")) for key, _ in COLUMNS]
     for kind in ("jump", "step"):
         values = r[kind]
         cells.append(" / ".join(str(values[s]) for s in ("4", "8", "16", "32")))
@@ -27,7 +28,7 @@ def row(r: dict) -> str:
 
 def main() -> None:
     rows = []
-    for path in sorted(glob.glob(os.path.join(HERE, "runs", "*.json"))):
+    for path in sorted(glob.glob(os.path.join(HERE, "ablations", "*.json"))):
         with open(path) as handle:
             rows.append(json.load(handle))
     header = ["run"] + [title for _, title in COLUMNS]
