@@ -10,6 +10,9 @@ from sb3_aerr import SAC
 
 PRETRAINED = Path(__file__).resolve().parents[1] / "pretrained"
 FILES = sorted(PRETRAINED.glob("*.zip"))
+# What pretrained/README.md states for the memory files (PSNR in dB, 20 held-out episodes, seeds 5000-5019):
+# the current frame (0 steps back), and the minimum over 0-32 steps back with lag jumps and step by step.
+STATED_MEMORY = {"aerr_memory_RoombaDock64-v0.zip": {"current": 24.24, "jump_min": 15.23, "step_min": 13.23}}
 
 
 def test_every_file_is_listed_and_small():
@@ -28,3 +31,39 @@ def test_pendulum_p_model_scores_as_stated(path: Path):
     env = make_vec_env("Pendulum-P-v0", n_envs=1, seed=1_000_000)  # the benchmark's evaluation seeds
     mean_return, _ = evaluate_policy(model, env, n_eval_episodes=10, deterministic=True)
     assert mean_return >= -350, mean_return  # the issue's bar; README: -122.6 on this machine
+
+
+@pytest.mark.parametrize("path", [p for p in FILES if p.name.startswith("aerr_memory_")], ids=lambda p: p.name)
+def test_memory_model_recalls_as_stated(path: Path):
+    """Recall from the last step of held-out scripted episodes, lag jumps and step by step (README: the table)."""
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+    from envs.scripted import ScriptedDockingController
+    from sb3_aerr.memory import recall_errors, record_episodes
+
+    model = SAC.load(path, device="cpu")
+    env_id = "RoombaDock64-v0" if model.observation_space.shape[-1] == 64 else "RoombaDock-v0"
+    episodes = record_episodes(model, gym.make(env_id), 4, ScriptedDockingController(), seed=9000)  # never trained on
+    jump = recall_errors(model, episodes, max_steps_back=32, jump=True)
+    step = recall_errors(model, episodes, max_steps_back=32, jump=False)
+    # Stated in pretrained/README.md for 20 episodes (seeds 5000-5019); these floors leave 2 dB for
+    # the smaller sample. They are not the issue's bar (25 and 22 dB), which the file does not meet.
+    assert jump["psnr"][0] >= STATED_MEMORY[path.name]["current"] - 2.0, jump["psnr"][0]
+    assert min(jump["psnr"]) >= STATED_MEMORY[path.name]["jump_min"] - 2.0, jump["psnr"]
+    assert min(step["psnr"]) >= STATED_MEMORY[path.name]["step_min"] - 2.0, step["psnr"]
+    assert all(p > m for p, m in zip(jump["psnr"], jump["psnr_mean_frame"], strict=True))  # beats the mean frame
+
+
+@pytest.mark.parametrize("path", [p for p in FILES if p.name.startswith("aerr_memory_")], ids=lambda p: p.name)
+def test_memory_cli_loads_the_memory_model(path: Path, tmp_path: Path):
+    import json
+
+    from sb3_aerr.memory.__main__ import main as memory_main
+
+    memory_main(
+        ["--model", str(path), "--env", "RoombaDock64-v0", "--policy", "scripted", "--episodes", "1", "--seed", "9100"]
+        + ["--max-steps-back", "8", "--horizon", "2", "--strips", "1", "--out", str(tmp_path)]
+    )
+    assert json.loads((tmp_path / "metrics.json").read_text())["recall"]["steps_back"][:3] == [0, 1, 2]
+    assert (tmp_path / "recall_jump_0.png").stat().st_size > 0
