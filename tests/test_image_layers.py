@@ -90,4 +90,11 @@ def test_conv_layers_given_twice_must_agree():
     )
     deconv = [m for m in model.policy.aerr.observation_heads["obs"].deconv if isinstance(m, th.nn.ConvTranspose2d)]
     assert [c.stride[0] for c in deconv] == [2, 2, 2]
+    # layers other than the default, in the extractor's kwargs only: the model's saved settings follow them
+    model = tiny_image_model(
+        features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4, 4), conv_layers=CONV_LAYERS)
+    )
+    deconv = [m for m in model.policy.aerr.observation_heads["obs"].deconv if isinstance(m, th.nn.ConvTranspose2d)]
+    assert [c.stride[0] for c in deconv] == [1, 1, 2]
+    assert validate_conv_layers(model.policy_kwargs["conv_layers"]) == validate_conv_layers(CONV_LAYERS)
     assert isinstance(model.policy, AERRPolicy)

@@ -247,10 +247,11 @@ class AERRPolicy(SACPolicy):
     :param recall_loss_weight: Weight of each ``O_{t-k}`` term of ``obs_lags`` (and of the past-frame term)
     :param conv_layers: ``[kernel, stride]`` or ``[kernel, stride, padding]`` of each conv layer of
         the image trunk (:class:`~sb3_aerr.common.torch_layers.AERRCnnExtractor`), mirrored by the
-        image decoder; ``None``: :data:`~sb3_aerr.common.torch_layers.CONV_LAYERS` (NatureCNN-like,
-        8x8 stride 4 first). ``[[4, 2, 1]] * 4`` halves the image four times and keeps small structure
-        (set ``channels`` and ``image_channels`` to one entry a layer). ``None``: by space, for images
-        four 4x4 stride-2 layers (:data:`STRIDE2_LAYERS`; before 2026-12-15 ``CONV_LAYERS``)
+        image decoder (one entry of ``channels`` and ``image_channels`` a layer). ``None``: the
+        extractor's ``conv_layers`` if ``features_extractor_kwargs`` gives them, else by space: for
+        images four 4x4 stride-2 layers (:data:`STRIDE2_LAYERS`, which halve the image four times and
+        keep small structure; before 2026-12-15
+        :data:`~sb3_aerr.common.torch_layers.CONV_LAYERS`, NatureCNN-like, 8x8 stride 4 first)
     """
 
     def __init__(
@@ -355,11 +356,12 @@ class AERRPolicy(SACPolicy):
                     f"{trunk_kwargs['conv_layers']!r} differ; give them once, as conv_layers"
                 )
             if conv_layers is None:
-                conv_layers = trunk_kwargs.get("conv_layers", defaults["conv_layers"] or CONV_LAYERS)
-            trunk_kwargs["conv_layers"] = [list(layer) for layer in validate_conv_layers(conv_layers)]
-        if conv_layers is None:
-            conv_layers = defaults["conv_layers"] or CONV_LAYERS
-        conv_layers = validate_conv_layers(conv_layers)
+                conv_layers = trunk_kwargs.get("conv_layers")
+        conv_layers = validate_conv_layers(
+            defaults["conv_layers"] or CONV_LAYERS if conv_layers is None else conv_layers
+        )
+        if features_extractor_class is AERRCnnExtractor:
+            trunk_kwargs["conv_layers"] = [list(layer) for layer in conv_layers]
         trunk = features_extractor_class(observation_space, **trunk_kwargs)
         self.latent_space = spaces.Box(-np.inf, np.inf, (latent_dim,), np.float32)
         # What SAC's actor and critic read: mu_t, or mu_t beside the trunk features of O_t.

@@ -97,6 +97,9 @@ class SAC(SB3SAC):
                 self.policy_kwargs.get("normalize_images", True),
                 legacy=getattr(self, "aerr_save_format", 0) < 1,
             )
+            trunk_layers = (self.policy_kwargs.get("features_extractor_kwargs") or {}).get("conv_layers")
+            if trunk_layers is not None:  # the extractor's layers are the policy's (AERRPolicy, conv_layers)
+                defaults["conv_layers"] = trunk_layers
             self.policy_kwargs = {
                 **{key: defaults[key] for key in SPACE_DEFAULT_KEYS if key not in self.policy_kwargs},
                 **self.policy_kwargs,
