@@ -112,6 +112,11 @@ def lag_nll(squared_error: th.Tensor, likelihood: Likelihood, known: th.Tensor) 
     return nll * known
 
 
+def _image_likelihood(likelihood: Likelihood) -> Likelihood:
+    """An image part's likelihood: ``"calibrated_dims"`` means one shared variance for the image."""
+    return "calibrated" if likelihood == "calibrated_dims" else likelihood
+
+
 def _known_mean(squared_error: th.Tensor, known: th.Tensor) -> th.Tensor:
     """Mean squared error a dimension over the known targets: ``squared_error`` ``[B, L, D]``, ``known`` ``[B, L]``."""
     n_known = (known.sum() * squared_error.shape[-1]).clamp_min(1.0)
@@ -186,9 +191,7 @@ def aerr_loss(
     mse_obs = th.zeros((), device=prev_actions.device)
     for key, target in forward.observations.items():
         squared_error = (decoded.observations[key] - target.float()).pow(2)
-        part_likelihood: Likelihood = (
-            "calibrated" if likelihood == "calibrated_dims" and target.dim() == 4 else likelihood
-        )
+        part_likelihood = _image_likelihood(likelihood) if target.dim() == 4 else likelihood
         plain = gaussian_nll(squared_error, part_likelihood).mean()
         recon_obs_plain = recon_obs_plain + plain
         mse_obs = mse_obs + squared_error.detach().mean()
@@ -225,13 +228,11 @@ def aerr_loss(
         recall_image_mse = th.zeros((), device=prev_actions.device)
         for key, recalled in forward.recalled_images.items():
             frame_error = (recalled - past_images[key].float()).pow(2)  # [B, C, H, W]
-            part_likelihood = "calibrated" if likelihood == "calibrated_dims" else likelihood
-            nll = gaussian_nll(frame_error, part_likelihood, past_images_known)  # type: ignore[arg-type]
+            nll = gaussian_nll(frame_error, _image_likelihood(likelihood), past_images_known)
             terms["recall_image"] = terms["recall_image"] + nll.mean()
-            per_sample = frame_error.detach().flatten(1).mean(1)  # [B]
-            recall_image_mse = recall_image_mse + (
-                per_sample * past_images_known
-            ).sum() / past_images_known.sum().clamp_min(1.0)
+            recall_image_mse = recall_image_mse + _known_mean(
+                frame_error.flatten(1).unsqueeze(1), past_images_known.view(-1, 1)
+            )  # [B, 1, CHW] over the drawn frames
     if likelihood != "unit":
         with th.no_grad():
             terms["mse_obs"] = mse_obs

@@ -555,6 +555,7 @@ class AERRModel(nn.Module):
         self.recall_dim = recall_dim(observation_space) if self.obs_lags else 0
         # Image parts recalled through the lag head and the image decoder: p(O_{t-k} | Z_{t-k}), Z_{t-k} ~ p(. | Z_t)
         self.recall_image_keys = recall_image_keys(observation_space) if self.obs_lags else ()
+        self._obs_lag_positions = [lags.index(k) for k in self.obs_lags]  # where each obs lag sits in lags
         if self.recall_dim:  # p(O_{t-k} | Z_t) for k in obs_lags, the vector parts flattened and joined
             self.recall_head = nn.Linear(hidden, len(self.obs_lags) * self.recall_dim)
         # Linear paths Z_t -> the means of the vector parts: a delay line of recent values is then exact.
@@ -659,9 +660,9 @@ class AERRModel(nn.Module):
     def decode(self, latents: th.Tensor) -> AERRDecoded:
         """Means (and the first-step logit) of ``p(X_t, C_t | Z_t)``."""
         hidden = self.decoder_torso(latents)  # [B, H]
-        conv_dtype = self.conv_dtype if self.training else "float32"
+        images = self._image_means(hidden)
         observations = {
-            key: head(hidden, conv_dtype) if key in self.image_keys else self._skip(f"obs_{key}", head(hidden), latents)
+            key: images[key] if key in images else self._skip(f"obs_{key}", head(hidden), latents)
             for key, head in self.observation_heads.items()
         }
         lags = self._skip("lags", self.lag_head(hidden), latents).view(-1, len(self.lags), self.latent_dim)  # [B, L, D]
@@ -723,17 +724,24 @@ class AERRModel(nn.Module):
         decoded = self.decode(latents)
         recalled_images = None
         if self.recall_image_keys and recall_lags is not None:
-            positions = th.as_tensor([self.lags.index(k) for k in self.obs_lags], device=latents.device)[recall_lags]
+            positions = th.as_tensor(self._obs_lag_positions, device=latents.device)[recall_lags]
             lag_latents = decoded.lags[th.arange(len(positions), device=latents.device), positions]  # Z_{t-k} [B, D]
             recalled_images = self.decode_images(lag_latents)
         return AERRForward(parts, features, posterior, latents, decoded, priors, recalled_images)
 
     def decode_images(self, latents: th.Tensor) -> dict[str, th.Tensor]:
         """Means of ``p(O | Z)`` for the image parts only (the recall of past frames), ``[B, C, H, W]`` each."""
-        hidden = self.decoder_torso(latents)  # [B, H]
+        return self._image_means(self.decoder_torso(latents))
+
+    def _image_means(self, hidden: th.Tensor) -> dict[str, th.Tensor]:
+        """The image heads on the decoder torso's output ``[B, H]`` (float32 when not training)."""
         conv_dtype = self.conv_dtype if self.training else "float32"
         return {key: self.observation_heads[key](hidden, conv_dtype) for key in self.image_keys}
 
     def preprocess_images(self, images: dict[str, th.Tensor]) -> dict[str, th.Tensor]:
-        """Stored image parts (uint8) on the decoder's scale: divided by 255 when ``normalize_images``."""
-        return {key: value.float() / 255.0 if self.normalize_images else value.float() for key, value in images.items()}
+        """Stored image parts on the decoder's scale, by SB3's preprocessing (as :meth:`preprocess`)."""
+        parts = observation_parts(self.observation_space)
+        return {
+            key: preprocess_obs(value, parts[key], normalize_images=self.normalize_images).float()  # type: ignore[union-attr]
+            for key, value in images.items()
+        }

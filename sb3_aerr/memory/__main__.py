@@ -27,6 +27,7 @@ import numpy as np
 import torch as th
 
 from sb3_aerr.memory.associate import associate
+from sb3_aerr.memory.callbacks import named_controller
 from sb3_aerr.memory.episodes import record_episodes
 from sb3_aerr.memory.figures import (
     associate_figure,
@@ -43,11 +44,8 @@ from sb3_aerr.memory.recall import recall
 
 
 def _controller(name: str, seed: int) -> Any:
-    if name == "model":
-        return None
-    from envs.scripted import RandomController, ScriptedDockingController
-
-    return {"scripted": ScriptedDockingController(), "random": RandomController(seed)}[name]
+    """``--policy``: ``"model"`` (the agent acts) or a controller name of :func:`named_controller`."""
+    return named_controller("agent" if name == "model" else name, seed)
 
 
 class UsageError(Exception):
