@@ -187,10 +187,10 @@ def test_a_model_saves_its_resolved_defaults_and_old_image_files_load_as_built(t
 
     from sb3_aerr.common.torch_layers import validate_conv_layers
     from sb3_aerr.sac.policies import LEGACY_IMAGE_DEFAULTS
-    from sb3_aerr.sac.sac import SPACE_DEFAULT_KEYS
+    from sb3_aerr.sac.sac import AERR_SAVE_FORMAT, SPACE_DEFAULT_KEYS
 
     model = SAC("AERRPolicy", CountingImageEnv(), buffer_size=500, device="cpu", policy_kwargs=TINY_IMAGE)
-    assert set(SPACE_DEFAULT_KEYS) <= set(model.policy_kwargs) and model.aerr_save_format == 1
+    assert set(SPACE_DEFAULT_KEYS) <= set(model.policy_kwargs) and model.aerr_save_format == AERR_SAVE_FORMAT
     assert TINY_IMAGE.keys().isdisjoint({"likelihood", "conv_layers"})  # the caller's dict is not changed
     # A file as saved before the image defaults changed: the paper's objective and trunk, and policy
     # kwargs without the space defaults (and no aerr_save_format).

@@ -143,6 +143,10 @@ def aerr_loss(
     recall_weight: float = 1.0,
     past_images: Mapping[str, th.Tensor] | None = None,
     past_images_known: th.Tensor | None = None,
+    rewards: th.Tensor | None = None,
+    reward_weight: float = 1.0,
+    next_observations: Mapping[str, th.Tensor] | None = None,
+    predict_weight: float = 1.0,
 ) -> dict[str, th.Tensor]:
     """
     The AERR loss of a batch of single time steps, as named terms (each a scalar mean over the batch).
@@ -177,11 +181,16 @@ def aerr_loss(
     :param past_images: for image parts with ``obs_lags``: one stored past frame ``O_{t-k}`` a sample
         (the decoder's scale, e.g. [0, 1]), the target of ``forward.recalled_images`` ``[B, C, H, W]``
     :param past_images_known: 1 where a past frame was drawn ``[B]``
+    :param rewards: ``R_t`` ``[B, 1]``, the target of ``forward.rewards`` (the reward head)
+    :param reward_weight: weight of the reward term
+    :param next_observations: the preprocessed ``O_{t+1}`` by part, the targets of
+        ``forward.predicted_observations`` (the one-step prediction)
+    :param predict_weight: weight of the one-step prediction term
     :return: ``loss`` (the total), ``recon_obs``, ``recon_action``, ``recon_first``, ``recon_lag_<k>``
         for each lag, ``recon_lags`` (their sum), with ``obs_lags`` ``recall_obs_<k>`` for each and
         ``recall_obs`` (their sum) for vector parts and ``recall_image`` (the image NLL of the drawn
-        past frame, an estimate of the mean over the stored lags) for image parts, and
-        ``kl_<prior>`` for each prior
+        past frame, an estimate of the mean over the stored lags) for image parts, ``recon_reward``
+        and ``predict_obs`` where those heads ran, and ``kl_<prior>`` for each prior
     """
     decoded = forward.decoded
     batch = prev_actions.shape[0]
@@ -233,8 +242,28 @@ def aerr_loss(
             recall_image_mse = recall_image_mse + _known_mean(
                 frame_error.flatten(1).unsqueeze(1), past_images_known.view(-1, 1)
             )  # [B, 1, CHW] over the drawn frames
+    reward_error = None
+    if forward.rewards is not None:
+        if rewards is None:
+            raise ValueError("the model predicted the rewards (reward head), but no rewards were given")
+        reward_error = (forward.rewards - rewards.view(batch, 1)).pow(2)  # [B, 1]
+        terms["recon_reward"] = gaussian_nll(reward_error, likelihood).mean()
+    predict_error = None
+    if forward.predicted_observations is not None:
+        if next_observations is None:
+            raise ValueError("the model predicted O_{t+1} (predict_next), but no next observations were given")
+        terms["predict_obs"] = th.zeros((), device=prev_actions.device)
+        predict_error = th.zeros((), device=prev_actions.device)
+        for key, predicted in forward.predicted_observations.items():
+            error = (predicted - next_observations[key].float().reshape(batch, -1)).pow(2)  # [B, O]
+            terms["predict_obs"] = terms["predict_obs"] + gaussian_nll(error, likelihood).mean()
+            predict_error = predict_error + error.detach().mean()
     if likelihood != "unit":
         with th.no_grad():
+            if reward_error is not None:
+                terms["mse_reward"] = reward_error.detach().mean()
+            if predict_error is not None:
+                terms["mse_predict"] = predict_error
             terms["mse_obs"] = mse_obs
             terms["mse_action"] = action_error.detach().mean()
             terms["mse_lags"] = _known_mean(lag_squared_errors, context_known)
@@ -252,6 +281,10 @@ def aerr_loss(
         total = total + recall_weight * terms["recall_obs"]
     if "recall_image" in terms:
         total = total + recall_weight * terms["recall_image"]
+    if "recon_reward" in terms:
+        total = total + reward_weight * terms["recon_reward"]
+    if "predict_obs" in terms:
+        total = total + predict_weight * terms["predict_obs"]
     for name, beta in betas.items():
         prior = None if name == "unconditional" else forward.priors[name]
         terms[f"kl_{name}"] = gaussian_kl(forward.posterior, prior).mean()

@@ -482,6 +482,10 @@ class AERRModel(nn.Module):
         ``"float32"``, ``"bfloat16"`` (autocast) or ``"auto"`` (bfloat16 where the device runs it
         natively). In eval mode (acting, the memory tools) they run in float32, which is faster for
         one observation at a time
+    :param reward_head: model ``p(R_t | Z_t, A_t)`` (see ``AERRPolicy(reward_loss_weight=...)``)
+    :param predict_next: decode the forward prior's mean of ``Z_{t+1}`` given ``(Z_t, A_t)`` into
+        ``O_{t+1}`` (vector parts; see ``AERRPolicy(predict_loss_weight=...)``); needs the forward prior
+        with the action
     """
 
     def __init__(
@@ -504,9 +508,16 @@ class AERRModel(nn.Module):
         linear_skip: bool = False,
         obs_lags: Sequence[int] = (),
         conv_layers: ConvLayers = CONV_LAYERS,
+        reward_head: bool = False,
+        predict_next: bool = False,
     ) -> None:
         super().__init__()
         lags, priors = validate_aerr_config(latent_dim, lags, priors)
+        if predict_next and not ("forward" in priors and forward_uses_action):
+            raise ValueError(
+                "predict_next rolls the forward prior p(Z_{t+1} | Z_t, A_t) one step: it needs 'forward' in priors "
+                f"and forward_uses_action=True (got priors={tuple(priors)}, forward_uses_action={forward_uses_action})"
+            )
         self.obs_lags = validate_obs_lags(obs_lags, lags, observation_space)
         if conv_dtype not in CONV_DTYPES:
             raise ValueError(f"conv_dtype must be one of {CONV_DTYPES}, got {conv_dtype!r}")
@@ -576,6 +587,15 @@ class AERRModel(nn.Module):
             if linear_skip
             else {}
         )
+        # p(R_t | Z_t, A_t), a Gaussian: the reward of the step, which depends on the state the latent must hold
+        self.reward_head = (
+            nn.Sequential(*create_mlp(latent_dim + self.action_dim, 1, list(decoder_net_arch), activation_fn))
+            if reward_head
+            else None
+        )
+        if predict_next and len(self.image_keys) == len(self.observation_heads):
+            raise ValueError("predict_next predicts the vector parts of O_{t+1}, and this observation space has none")
+        self.predict_next = predict_next
         # Learned priors (the unconditional one, N(0, I), has no parameters)
         if "forward" in priors:
             # p(Z_t | Z_{t-1}, A_{t-1}) or, without the action, the paper's p(Z_t | Z_{t-1})
@@ -701,6 +721,7 @@ class AERRModel(nn.Module):
         context: th.Tensor,
         context_mask: th.Tensor,
         recall_lags: th.Tensor | None = None,
+        actions: th.Tensor | None = None,
     ) -> AERRForward:
         """
         One AERR step on a batch of single time steps: encode, sample ``Z_t`` by the
@@ -710,6 +731,7 @@ class AERRModel(nn.Module):
         :param recall_lags: for image parts with ``obs_lags``: the position in ``obs_lags`` of the lag
             ``k`` whose frame ``O_{t-k}`` each sample recalls ``[B]`` (long); the lag head's mean of
             ``Z_{t-k}`` is decoded by the image decoders into ``AERRForward.recalled_images``
+        :param actions: ``A_t`` ``[B, A]``, for the reward head and the one-step prediction (where enabled)
         """
         assert not context.requires_grad, "the context C_t is replay data; it must not carry a graph"
         parts = self.preprocess(observations)
@@ -727,7 +749,23 @@ class AERRModel(nn.Module):
             positions = th.as_tensor(self._obs_lag_positions, device=latents.device)[recall_lags]
             lag_latents = decoded.lags[th.arange(len(positions), device=latents.device), positions]  # Z_{t-k} [B, D]
             recalled_images = self.decode_images(lag_latents)
-        return AERRForward(parts, features, posterior, latents, decoded, priors, recalled_images)
+        rewards, predicted = None, None
+        if actions is not None and self.reward_head is not None:
+            rewards = self.reward_head(th.cat([latents, actions], dim=1))  # [B, 1]
+        if actions is not None and self.predict_next:
+            ones = th.ones_like(latents[:, :1])
+            next_latents = self.forward_prior(latents, ones, actions).mean  # Z_{t+1} ~ p(. | Z_t, A_t) [B, D]
+            predicted = self.decode_vectors(next_latents)
+        return AERRForward(parts, features, posterior, latents, decoded, priors, recalled_images, rewards, predicted)
+
+    def decode_vectors(self, latents: th.Tensor) -> dict[str, th.Tensor]:
+        """Means of ``p(O | Z)`` for the vector parts only, by key (flattened)."""
+        hidden = self.decoder_torso(latents)  # [B, H]
+        return {
+            key: self._skip(f"obs_{key}", head(hidden), latents)
+            for key, head in self.observation_heads.items()
+            if key not in self.image_keys
+        }
 
     def decode_images(self, latents: th.Tensor) -> dict[str, th.Tensor]:
         """Means of ``p(O | Z)`` for the image parts only (the recall of past frames), ``[B, C, H, W]`` each."""

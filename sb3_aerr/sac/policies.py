@@ -66,6 +66,8 @@ IMAGE_DEFAULTS: dict[str, Any] = dict(
     lag_loss_weight=1.0,
     obs_lags="lags",
     latent_bound=3.0,
+    reward_loss_weight=0.0,
+    predict_loss_weight=0.0,
 )
 # What image models were built with before 2026-12-15 (the paper's objective and the NatureCNN-like
 # trunk): a checkpoint saved then, without these keys in its policy_kwargs, loads with them.
@@ -77,6 +79,8 @@ LEGACY_IMAGE_DEFAULTS: dict[str, Any] = {
     "obs_lags": (),
     "latent_bound": None,
 }
+# Settings added later, and what a file saved before them (AERR save format < 2) was built with.
+PRE_FORMAT2_DEFAULTS: dict[str, Any] = {"reward_loss_weight": 0.0, "predict_loss_weight": 0.0}
 VECTOR_DEFAULTS: dict[str, Any] = dict(
     latent_dim=32,
     lags=(1, 2, 4, 8),
@@ -91,6 +95,8 @@ VECTOR_DEFAULTS: dict[str, Any] = dict(
     obs_lags="lags",  # the same as lags
     conv_layers=None,  # no image part
     latent_bound=None,
+    reward_loss_weight=0.0,
+    predict_loss_weight=0.0,
 )
 
 
@@ -252,6 +258,15 @@ class AERRPolicy(SACPolicy):
         images four 4x4 stride-2 layers (:data:`STRIDE2_LAYERS`, which halve the image four times and
         keep small structure; before 2026-12-15
         :data:`~sb3_aerr.common.torch_layers.CONV_LAYERS`, NatureCNN-like, 8x8 stride 4 first)
+    :param reward_loss_weight: Weight of a reward term: a head models ``p(R_t | Z_t, A_t)`` (as the world
+        models PlaNet and Dreamer do), so that the latent pays for the part of the state the reward
+        depends on, which reconstructing observations never asks for when it is unobserved. 0: no
+        head. Not in the paper. ``None``: by space (:func:`space_defaults`)
+    :param predict_loss_weight: Weight of a one-step prediction term: the forward prior's mean of
+        ``Z_{t+1}`` given ``(Z_t, A_t)`` is decoded into the vector parts of ``O_{t+1}`` (replay data), so
+        that the latent pays for what the dynamics need and the world model of imagination is trained
+        on observations. Needs the forward prior with ``forward_uses_action``. 0: off. Not in the paper.
+        ``None``: by space
     """
 
     def __init__(
@@ -297,6 +312,8 @@ class AERRPolicy(SACPolicy):
         obs_lags: Sequence[int] | str | None = None,
         recall_loss_weight: float = 1.0,
         conv_layers: Sequence[Sequence[int]] | None = None,
+        reward_loss_weight: float | None = None,
+        predict_loss_weight: float | None = None,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"AERRPolicy needs a continuous Box action space, got {action_space}")
@@ -306,6 +323,8 @@ class AERRPolicy(SACPolicy):
         )
         likelihood = defaults["likelihood"] if likelihood is None else likelihood
         lag_loss_weight = defaults["lag_loss_weight"] if lag_loss_weight is None else lag_loss_weight
+        reward_loss_weight = defaults["reward_loss_weight"] if reward_loss_weight is None else reward_loss_weight
+        predict_loss_weight = defaults["predict_loss_weight"] if predict_loss_weight is None else predict_loss_weight
         encoder_net_arch = defaults["encoder_net_arch"] if encoder_net_arch is None else encoder_net_arch
         decoder_net_arch = defaults["decoder_net_arch"] if decoder_net_arch is None else decoder_net_arch
         prior_net_arch = defaults["prior_net_arch"] if prior_net_arch is None else prior_net_arch
@@ -326,6 +345,8 @@ class AERRPolicy(SACPolicy):
                 ("first_loss_weight", first_loss_weight),
                 ("lag_loss_weight", lag_loss_weight),
                 ("recall_loss_weight", recall_loss_weight),
+                ("reward_loss_weight", reward_loss_weight),
+                ("predict_loss_weight", predict_loss_weight),
             )
         }
         self.obs_balance = _check_weight("obs_balance", obs_balance)
@@ -441,6 +462,8 @@ class AERRPolicy(SACPolicy):
             linear_skip=linear_skip,
             obs_lags=obs_lags,
             conv_layers=conv_layers,
+            reward_head=self.loss_weights["reward_loss_weight"] > 0,
+            predict_next=self.loss_weights["predict_loss_weight"] > 0,
         )
         lr = aerr_learning_rate if aerr_learning_rate is not None else lr_schedule(1)
         self.aerr_optimizer = self.optimizer_class(self.aerr.parameters(), lr=lr, **self.optimizer_kwargs)  # type: ignore[call-arg]

@@ -20,7 +20,7 @@ from sb3_aerr.common.losses import aerr_loss, sac_actor_loss, sac_critic_loss
 from sb3_aerr.common.torch_layers import PRIOR_NAMES
 from sb3_aerr.common.type_aliases import AERRMemory
 from sb3_aerr.sac.baseline import SharedCnnSACPolicy
-from sb3_aerr.sac.policies import AERRPolicy, resolve_lags, space_defaults
+from sb3_aerr.sac.policies import PRE_FORMAT2_DEFAULTS, AERRPolicy, resolve_lags, space_defaults
 
 SelfSAC = TypeVar("SelfSAC", bound="SAC")
 
@@ -38,10 +38,14 @@ SPACE_DEFAULT_KEYS: tuple[str, ...] = (
     "obs_lags",
     "conv_layers",
     "latent_bound",
+    "reward_loss_weight",
+    "predict_loss_weight",
 )
-# 1: the policy_kwargs hold every space default (files saved from 2026-12-15 on); 0: before, when an
-# image model's missing settings meant the defaults of then (policies.LEGACY_IMAGE_DEFAULTS).
-AERR_SAVE_FORMAT = 1
+# 2: the policy_kwargs hold every space default, the reward and prediction weights included;
+# 1: all but those two, which were 0 (policies.PRE_FORMAT2_DEFAULTS);
+# 0: before, when an image model's missing settings meant the defaults of then
+# (policies.LEGACY_IMAGE_DEFAULTS).
+AERR_SAVE_FORMAT = 2
 
 
 class SAC(SB3SAC):
@@ -92,11 +96,12 @@ class SAC(SB3SAC):
     # --- set-up -----------------------------------------------------------------------
     def _setup_model(self) -> None:
         if self.uses_aerr:
+            save_format = getattr(self, "aerr_save_format", 0)
             defaults = space_defaults(
-                self.observation_space,
-                self.policy_kwargs.get("normalize_images", True),
-                legacy=getattr(self, "aerr_save_format", 0) < 1,
+                self.observation_space, self.policy_kwargs.get("normalize_images", True), legacy=save_format < 1
             )
+            if save_format < 2:
+                defaults.update(PRE_FORMAT2_DEFAULTS)
             trunk_layers = (self.policy_kwargs.get("features_extractor_kwargs") or {}).get("conv_layers")
             if trunk_layers is not None:  # the extractor's layers are the policy's (AERRPolicy, conv_layers)
                 defaults["conv_layers"] = trunk_layers
@@ -213,8 +218,15 @@ class SAC(SB3SAC):
 
             # 1. Representation: one time step of the recurrent CVAE. C_t is replay data, not graph.
             out = aerr(
-                data.observations, data.prev_actions, data.firsts, data.context, data.context_mask, data.past_image_lags
+                data.observations,
+                data.prev_actions,
+                data.firsts,
+                data.context,
+                data.context_mask,
+                data.past_image_lags,
+                actions=data.actions,
             )
+            next_parts = aerr.preprocess(data.next_observations)
             terms = aerr_loss(
                 out,
                 data.prev_actions,
@@ -235,6 +247,10 @@ class SAC(SB3SAC):
                 recall_weight=weights["recall_loss_weight"],
                 past_images=None if data.past_images is None else aerr.preprocess_images(data.past_images),
                 past_images_known=data.past_images_known,
+                rewards=data.rewards,
+                reward_weight=weights["reward_loss_weight"],
+                next_observations=next_parts,
+                predict_weight=weights["predict_loss_weight"],
             )
             latents = out.posterior.mean  # mu_t with the current encoder [B, D]
 
@@ -242,7 +258,7 @@ class SAC(SB3SAC):
             with th.no_grad():
                 next_context = th.cat([latents.detach().unsqueeze(1), data.next_context[:, 1:]], dim=1)  # [B, L, D]
                 not_first = th.zeros_like(data.firsts)
-                next_features = aerr.extract_features(aerr.preprocess(data.next_observations))
+                next_features = aerr.extract_features(next_parts)
                 next_latents = aerr.posterior_from_features(
                     next_features, data.actions, not_first, next_context, data.next_context_mask
                 ).mean

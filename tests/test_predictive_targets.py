@@ -1,0 +1,184 @@
+"""Predictive targets of the AERR model: the reward head and the one-step prediction of ``O_{t+1}``."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.torch_layers import FlattenExtractor
+
+from sb3_aerr import SAC
+from sb3_aerr.bench.tasks import CountingImageEnv
+from sb3_aerr.common.losses import aerr_loss, gaussian_nll
+from sb3_aerr.common.torch_layers import AERRModel
+
+OBS_SPACE = spaces.Box(-10, 10, (2,), np.float32)
+ACT_SPACE = spaces.Box(-1, 1, (1,), np.float32)
+SMALL = dict(
+    latent_dim=4, lags=(1, 2), encoder_net_arch=[16], decoder_net_arch=[16], prior_net_arch=[16], net_arch=[16]
+)
+
+
+def small_model(**kwargs) -> AERRModel:
+    return AERRModel(
+        OBS_SPACE,
+        ACT_SPACE,
+        FlattenExtractor(OBS_SPACE),
+        latent_dim=4,
+        lags=(1, 2),
+        priors=("unconditional", "forward", "associative"),
+        encoder_net_arch=(16,),
+        decoder_net_arch=(16,),
+        prior_net_arch=(16,),
+        **kwargs,
+    )
+
+
+def batch(size: int = 8) -> dict[str, th.Tensor]:
+    gen = th.Generator().manual_seed(0)
+    return dict(
+        observations=th.randn(size, 2, generator=gen),
+        prev_actions=th.rand(size, 1, generator=gen) * 2 - 1,
+        firsts=th.zeros(size, 1),
+        context=th.randn(size, 2, 4, generator=gen),
+        context_mask=th.ones(size, 2),
+    )
+
+
+def test_the_heads_exist_only_when_asked_and_compute_their_means():
+    data = batch()
+    actions = th.rand(8, 1) * 2 - 1
+    plain = small_model()
+    out = plain(**data, actions=actions)
+    assert plain.reward_head is None and out.rewards is None and out.predicted_observations is None
+
+    model = small_model(reward_head=True, predict_next=True)
+    out = model(**data, actions=actions)
+    assert out.rewards is not None and out.rewards.shape == (8, 1)
+    th.testing.assert_close(out.rewards, model.reward_head(th.cat([out.latents, actions], dim=1)))
+    assert out.predicted_observations is not None
+    # O_{t+1} is the decoded forward-prior mean of Z_{t+1} given (Z_t, A_t), Z_t the posterior sample
+    next_latents = model.forward_prior(out.latents, th.ones(8, 1), actions).mean
+    th.testing.assert_close(out.predicted_observations["obs"], model.decode(next_latents).observations["obs"])
+    assert model(**data).rewards is None  # without A_t the heads do not run
+
+
+@pytest.mark.parametrize("likelihood", ["unit", "calibrated_dims"])
+def test_loss_terms_are_the_likelihoods_of_the_targets_and_weighted_into_the_total(likelihood):
+    data = batch()
+    actions, rewards, next_obs = th.rand(8, 1), th.randn(8, 1), th.randn(8, 2)
+    model = small_model(reward_head=True, predict_next=True)
+    out = model(**data, actions=actions)
+    common = dict(
+        prev_actions=data["prev_actions"],
+        firsts=data["firsts"],
+        context=data["context"],
+        context_known=data["context_mask"],
+        lags=(1, 2),
+        betas={"unconditional": 0.01},
+        likelihood=likelihood,
+    )
+    terms = aerr_loss(out, **common, rewards=rewards, next_observations={"obs": next_obs})
+    assert out.rewards is not None and out.predicted_observations is not None
+    expected_reward = gaussian_nll((out.rewards - rewards).pow(2), likelihood).mean()
+    expected_predict = gaussian_nll((out.predicted_observations["obs"] - next_obs).pow(2), likelihood).mean()
+    th.testing.assert_close(terms["recon_reward"], expected_reward)
+    th.testing.assert_close(terms["predict_obs"], expected_predict)
+    weighted = aerr_loss(
+        out, **common, rewards=rewards, reward_weight=3.0, next_observations={"obs": next_obs}, predict_weight=0.5
+    )
+    th.testing.assert_close(weighted["loss"] - terms["loss"], 2.0 * expected_reward - 0.5 * expected_predict)
+    if likelihood != "unit":
+        th.testing.assert_close(terms["mse_reward"], (out.rewards - rewards).pow(2).mean().detach())
+    with pytest.raises(ValueError, match="no rewards"):
+        aerr_loss(out, **common, next_observations={"obs": next_obs})
+    with pytest.raises(ValueError, match="no next observations"):
+        aerr_loss(out, **common, rewards=rewards)
+
+
+def test_the_prediction_trains_the_encoder_and_the_forward_prior_but_not_through_time():
+    data = batch()
+    model = small_model(predict_next=True)
+    out = model(**data, actions=th.rand(8, 1))
+    assert out.predicted_observations is not None
+    out.predicted_observations["obs"].sum().backward()
+    assert model.posterior.net[0].weight.grad is not None and model.posterior.net[0].weight.grad.abs().sum() > 0
+    assert model.forward_prior_net.net[0].weight.grad.abs().sum() > 0
+    assert not data["context"].requires_grad and data["context"].grad is None  # replay data: no BPTT
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(ValueError, match="forward"):
+        small_model(predict_next=True, forward_uses_action=False)
+    with pytest.raises(ValueError, match="reward_loss_weight"):
+        SAC("AERRPolicy", gym.make("Pendulum-v1"), policy_kwargs=dict(reward_loss_weight=-1.0), device="cpu")
+    with pytest.raises(ValueError, match="predict_loss_weight"):
+        SAC("AERRPolicy", gym.make("Pendulum-v1"), policy_kwargs=dict(predict_loss_weight=float("nan")), device="cpu")
+    with pytest.raises(ValueError, match="forward"):
+        SAC(
+            "AERRPolicy",
+            gym.make("Pendulum-v1"),
+            policy_kwargs=dict(predict_loss_weight=1.0, priors=("unconditional",)),
+            device="cpu",
+        )
+    with pytest.raises(ValueError, match="vector parts"):
+        SAC(
+            "AERRPolicy",
+            CountingImageEnv(),
+            buffer_size=100,
+            policy_kwargs=dict(
+                predict_loss_weight=1.0,
+                features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4, 4)),
+                image_channels=(4, 4, 4, 4),
+                **SMALL,
+            ),
+            device="cpu",
+        )
+
+
+def test_sac_learns_the_reward_and_the_next_observation_and_logs_them():
+    model = SAC(
+        "AERRPolicy",
+        gym.make("Pendulum-v1"),
+        learning_starts=100,
+        batch_size=64,
+        policy_kwargs=dict(reward_loss_weight=1.0, predict_loss_weight=1.0),
+        seed=0,
+        device="cpu",
+    )
+    model.learn(101)  # fills the buffer with warm-up steps, one update
+    names = ("mse_reward", "mse_predict")
+    model.train(gradient_steps=100, batch_size=64)
+    first = {name: model.logger.name_to_value[f"aerr/{name}"] for name in names}
+    model.train(gradient_steps=300, batch_size=64)
+    model.train(gradient_steps=50, batch_size=64)
+    last = {name: model.logger.name_to_value[f"aerr/{name}"] for name in names}
+    # Measured: the reward error 12.7 -> 0.6, the prediction's 4.0 -> 0.06 (Pendulum's reward spans 16).
+    assert last["mse_reward"] < first["mse_reward"] / 5 and last["mse_predict"] < first["mse_predict"] / 5
+
+
+def test_files_saved_before_the_predictive_targets_load_without_them(tmp_path, monkeypatch):
+    from stable_baselines3.common.save_util import load_from_zip_file, save_to_zip_file
+
+    from sb3_aerr.sac import policies
+
+    old = SAC("AERRPolicy", gym.make("Pendulum-v1"), buffer_size=200, device="cpu", policy_kwargs=dict(SMALL))
+    old.save(tmp_path / "new.zip")
+    data, params, variables = load_from_zip_file(tmp_path / "new.zip")
+    assert (
+        data is not None
+        and data["policy_kwargs"]["reward_loss_weight"] == policies.VECTOR_DEFAULTS["reward_loss_weight"]
+    )
+    # A format-1 file: the two weights absent from its policy_kwargs, which then meant no heads,
+    # whatever a later version's defaults are.
+    data["aerr_save_format"] = 1
+    for key in ("reward_loss_weight", "predict_loss_weight"):
+        data["policy_kwargs"].pop(key)
+    save_to_zip_file(tmp_path / "format1.zip", data=data, params=params, pytorch_variables=variables)
+    monkeypatch.setitem(policies.VECTOR_DEFAULTS, "reward_loss_weight", 1.0)
+    monkeypatch.setitem(policies.VECTOR_DEFAULTS, "predict_loss_weight", 1.0)
+    loaded = SAC.load(tmp_path / "format1.zip", device="cpu")
+    assert loaded.policy.aerr.reward_head is None and not loaded.policy.aerr.predict_next
+    assert loaded.policy.loss_weights["reward_loss_weight"] == 0.0
+    for a, b in zip(loaded.policy.parameters(), old.policy.parameters(), strict=True):
+        assert th.equal(a, b)
