@@ -15,6 +15,8 @@ NO_AERR_LOSS = dict(
     first_loss_weight=0.0,
     lag_loss_weight=0.0,
     recall_loss_weight=0.0,
+    reward_loss_weight=0.0,
+    predict_loss_weight=0.0,
 )
 
 

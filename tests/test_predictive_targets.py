@@ -162,23 +162,24 @@ def test_files_saved_before_the_predictive_targets_load_without_them(tmp_path, m
 
     from sb3_aerr.sac import policies
 
-    old = SAC("AERRPolicy", gym.make("Pendulum-v1"), buffer_size=200, device="cpu", policy_kwargs=dict(SMALL))
-    old.save(tmp_path / "new.zip")
-    data, params, variables = load_from_zip_file(tmp_path / "new.zip")
-    assert (
-        data is not None
-        and data["policy_kwargs"]["reward_loss_weight"] == policies.VECTOR_DEFAULTS["reward_loss_weight"]
-    )
-    # A format-1 file: the two weights absent from its policy_kwargs, which then meant no heads,
-    # whatever a later version's defaults are.
+    new = SAC("AERRPolicy", gym.make("Pendulum-v1"), buffer_size=200, device="cpu", policy_kwargs=dict(SMALL))
+    assert new.policy_kwargs["reward_loss_weight"] == policies.VECTOR_DEFAULTS["reward_loss_weight"] == 1.0
+    # A format-1 file: built without the heads, and the two weights absent from its policy_kwargs,
+    # which then meant no heads, whatever a later version's defaults are.
+    kwargs = dict(SMALL, reward_loss_weight=0.0, predict_loss_weight=0.0)
+    old = SAC("AERRPolicy", gym.make("Pendulum-v1"), buffer_size=200, device="cpu", policy_kwargs=kwargs)
+    old.save(tmp_path / "old.zip")
+    data, params, variables = load_from_zip_file(tmp_path / "old.zip")
+    assert data is not None
     data["aerr_save_format"] = 1
     for key in ("reward_loss_weight", "predict_loss_weight"):
         data["policy_kwargs"].pop(key)
     save_to_zip_file(tmp_path / "format1.zip", data=data, params=params, pytorch_variables=variables)
-    monkeypatch.setitem(policies.VECTOR_DEFAULTS, "reward_loss_weight", 1.0)
     monkeypatch.setitem(policies.VECTOR_DEFAULTS, "predict_loss_weight", 1.0)
     loaded = SAC.load(tmp_path / "format1.zip", device="cpu")
     assert loaded.policy.aerr.reward_head is None and not loaded.policy.aerr.predict_next
     assert loaded.policy.loss_weights["reward_loss_weight"] == 0.0
     for a, b in zip(loaded.policy.parameters(), old.policy.parameters(), strict=True):
         assert th.equal(a, b)
+    loaded.save(tmp_path / "again.zip")  # saved again, it records the two weights
+    assert SAC.load(tmp_path / "again.zip", device="cpu").policy_kwargs["reward_loss_weight"] == 0.0

@@ -95,7 +95,10 @@ VECTOR_DEFAULTS: dict[str, Any] = dict(
     obs_lags="lags",  # the same as lags
     conv_layers=None,  # no image part
     latent_bound=None,
-    reward_loss_weight=0.0,
+    # Measured on Pendulum-V (docs/results/pomdp, section 5): a reward head p(R_t | Z_t, A_t) asks the
+    # latent for the unobserved angle, and lifted the 20k-step score from 0.46 to 0.58 (3 seeds) without
+    # changing Pendulum-P. The one-step prediction of O_{t+1} did not add to it.
+    reward_loss_weight=1.0,
     predict_loss_weight=0.0,
 )
 
@@ -261,12 +264,12 @@ class AERRPolicy(SACPolicy):
     :param reward_loss_weight: Weight of a reward term: a head models ``p(R_t | Z_t, A_t)`` (as the world
         models PlaNet and Dreamer do), so that the latent pays for the part of the state the reward
         depends on, which reconstructing observations never asks for when it is unobserved. 0: no
-        head. Not in the paper. ``None``: by space (:func:`space_defaults`)
+        head. Not in the paper. ``None``: by space (:func:`space_defaults`: 1 for vectors, 0 for images)
     :param predict_loss_weight: Weight of a one-step prediction term: the forward prior's mean of
         ``Z_{t+1}`` given ``(Z_t, A_t)`` is decoded into the vector parts of ``O_{t+1}`` (replay data), so
         that the latent pays for what the dynamics need and the world model of imagination is trained
         on observations. Needs the forward prior with ``forward_uses_action``. 0: off. Not in the paper.
-        ``None``: by space
+        ``None``: by space (0 for both)
     """
 
     def __init__(

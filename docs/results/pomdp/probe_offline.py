@@ -3,8 +3,9 @@ One-off diagnostic of the POMDP issue (docs/results/pomdp/README.md, section 5):
 holds Pendulum's hidden state, without SAC in the loop. 20k steps of uniform random actions fill the
 buffer (the encoder running at every step, as when the agent acts); then ``model.train`` runs in
 chunks, and after each chunk a probe reads cos(theta), sin(theta) and the angular velocity from
-``mu_t`` on 20 held-out episodes of random actions (env seeds 10000+): a ridge probe and a small MLP
-probe, each fitted on 10 episodes and scored (R2) on the other 10.
+``mu_t`` on 40 held-out episodes of random actions (env seeds 10000+): a ridge probe and a small MLP
+probe, each fitted on 20 episodes and scored (R2) on the other 20, the MLP's also from step 20 of
+each episode on (the first steps of an episode cannot know the angle yet).
 
     python docs/results/pomdp/probe_offline.py --task V --name reward --kwargs "dict(reward_loss_weight=1.0)"
 
@@ -25,12 +26,12 @@ from sb3_aerr import SAC
 from sb3_aerr.memory.fit import collect
 
 
-def held_out(model, task: str, episodes: int = 20, seed: int = 10000) -> tuple[np.ndarray, np.ndarray]:
-    """mu_t and the true (cos th, sin th, thdot) of random-action episodes."""
+def held_out(model, task: str, episodes: int = 40, seed: int = 10000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """mu_t, the true (cos th, sin th, thdot) and the step in the episode, on random-action episodes."""
     env = gym.make(f"Pendulum-{task}-v0")
     policy = model.policy
     rng = np.random.default_rng(seed)
-    latents, states = [], []
+    latents, states, steps = [], [], []
     for episode in range(episodes):
         obs, _ = env.reset(seed=seed + episode)
         memory = policy.initial_memory(1)
@@ -41,19 +42,22 @@ def held_out(model, task: str, episodes: int = 20, seed: int = 10000) -> tuple[n
             theta, omega = env.unwrapped.state
             latents.append(mu[0])
             states.append([np.cos(theta), np.sin(theta), omega])
+            steps.append(int(memory.episode_steps[0]))  # t in the episode
             action = rng.uniform(-1, 1, (1, 1)).astype(np.float32)
             memory = policy.advance_memory(memory, mu, action)
             obs, _, terminated, truncated, _ = env.step(action[0] * 2)
             done = terminated or truncated
-    return np.array(latents), np.array(states)
+    return np.array(latents), np.array(states), np.array(steps)
 
 
 def r2(pred: np.ndarray, target: np.ndarray) -> np.ndarray:
     return 1 - ((pred - target) ** 2).mean(0) / target.var(0)
 
 
-def probes(latents: np.ndarray, states: np.ndarray) -> dict[str, float]:
+def probes(latents: np.ndarray, states: np.ndarray, steps: np.ndarray, settled: int = 20) -> dict[str, float]:
+    """R2 of a ridge and an MLP probe on the second half of the rows, and of the MLP on its rows from step ``settled`` on."""
     half = len(latents) // 2
+    late = steps[half:] >= settled
     x_fit, x_test, y_fit, y_test = latents[:half], latents[half:], states[:half], states[half:]
     mean, std = x_fit.mean(0), x_fit.std(0) + 1e-6
     x_fit, x_test = (x_fit - mean) / std, (x_test - mean) / std
@@ -72,9 +76,14 @@ def probes(latents: np.ndarray, states: np.ndarray) -> dict[str, float]:
         loss.backward()
         optimizer.step()
     with th.no_grad():
-        mlp = r2(net(th.as_tensor(x_test, dtype=th.float32)).numpy(), y_test)
+        predicted = net(th.as_tensor(x_test, dtype=th.float32)).numpy()
+    mlp, mlp_late = r2(predicted, y_test), r2(predicted[late], y_test[late])
     names = ("cos", "sin", "omega")
-    return {**{f"ridge_{n}": float(v) for n, v in zip(names, ridge)}, **{f"mlp_{n}": float(v) for n, v in zip(names, mlp)}}
+    return {
+        **{f"ridge_{n}": float(v) for n, v in zip(names, ridge)},
+        **{f"mlp_{n}": float(v) for n, v in zip(names, mlp)},
+        **{f"mlp_{n}_after{settled}": float(v) for n, v in zip(names, mlp_late)},
+    }
 
 
 def main() -> None:

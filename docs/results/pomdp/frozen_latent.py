@@ -1,0 +1,61 @@
+"""One-off (docs/results/pomdp/README.md, section 5): SB3 SAC on the latent mu_t of a trained AERR-SAC
+model's frozen encoder, run recurrently inside an observation wrapper; 10 evaluation episodes every
+2500 steps on env seed 10000 (the diagnostic protocol). Does SAC learn on that latent once it stops
+moving?
+
+    python docs/results/pomdp/frozen_latent.py MODEL.zip [TASK_ID]
+"""
+
+import sys
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3 import SAC as SB3SAC
+from stable_baselines3.common.evaluation import evaluate_policy
+
+import envs  # noqa: F401  (registers the -P / -V ids)
+from sb3_aerr import SAC
+
+th.set_num_threads(1)
+aerr_model = SAC.load(sys.argv[1], device="cpu")
+policy = aerr_model.policy
+policy.set_training_mode(False)
+task = sys.argv[2] if len(sys.argv) > 2 else "Pendulum-V-v0"
+
+
+class FrozenLatent(gym.Wrapper):
+    """Observations replaced by the frozen encoder's mu_t, the acting memory carried along."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (policy.latent_dim,), np.float32)
+        self.memory = policy.initial_memory(1)
+        self.mu = np.zeros((1, policy.latent_dim), np.float32)
+
+    def _encode(self, observation: np.ndarray) -> np.ndarray:
+        with th.no_grad():
+            self.mu = policy.encode_step(th.as_tensor(observation[None], dtype=th.float32), self.memory).numpy()
+        return self.mu[0]
+
+    def reset(self, **kwargs):
+        observation, info = self.env.reset(**kwargs)
+        self.memory = policy.initial_memory(1)
+        return self._encode(observation), info
+
+    def step(self, action):
+        self.memory = policy.advance_memory(self.memory, self.mu, policy.scale_action(np.asarray(action)[None]))
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        return self._encode(observation), reward, terminated, truncated, info
+
+
+def make() -> gym.Env:
+    return FrozenLatent(gym.make(task))
+
+
+model = SB3SAC("MlpPolicy", make(), seed=0)
+for _ in range(4):
+    model.learn(2500, reset_num_timesteps=False)
+    env = make()
+    env.reset(seed=10000)
+    print(task, model.num_timesteps, evaluate_policy(model, env, 10)[0], flush=True)
