@@ -680,11 +680,8 @@ class AERRModel(nn.Module):
     def decode(self, latents: th.Tensor) -> AERRDecoded:
         """Means (and the first-step logit) of ``p(X_t, C_t | Z_t)``."""
         hidden = self.decoder_torso(latents)  # [B, H]
-        images = self._image_means(hidden)
-        observations = {
-            key: images[key] if key in images else self._skip(f"obs_{key}", head(hidden), latents)
-            for key, head in self.observation_heads.items()
-        }
+        parts = {**self._image_means(hidden), **self._vector_means(hidden, latents)}
+        observations = {key: parts[key] for key in self.observation_heads}  # in the heads' order
         lags = self._skip("lags", self.lag_head(hidden), latents).view(-1, len(self.lags), self.latent_dim)  # [B, L, D]
         actions = self._skip("action", self.action_head(hidden), latents)
         recalled = None
@@ -760,7 +757,10 @@ class AERRModel(nn.Module):
 
     def decode_vectors(self, latents: th.Tensor) -> dict[str, th.Tensor]:
         """Means of ``p(O | Z)`` for the vector parts only, by key (flattened)."""
-        hidden = self.decoder_torso(latents)  # [B, H]
+        return self._vector_means(self.decoder_torso(latents), latents)
+
+    def _vector_means(self, hidden: th.Tensor, latents: th.Tensor) -> dict[str, th.Tensor]:
+        """The vector heads (with their linear paths) on the decoder torso's output ``[B, H]``."""
         return {
             key: self._skip(f"obs_{key}", head(hidden), latents)
             for key, head in self.observation_heads.items()
