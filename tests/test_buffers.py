@@ -154,3 +154,36 @@ def test_dict_observations():
     assert isinstance(s.observations, dict) and s.observations["image"].dtype == th.uint8
     np.testing.assert_array_equal(s.next_observations["vec"][:, 0].numpy(), [2, 4])
     np.testing.assert_array_equal(s.next_observations["image"][:, 0, 0, 0].numpy(), [2, 4])
+
+
+def test_preceding_steps_stay_in_the_episode_and_the_buffer():
+    buffer = filled_buffer()  # rows hold k = [5, 6, 2, 3, 4]
+    # env 0: k = 3 starts an episode (row 3), k = 4..6 follow (rows 4, 0, 1)
+    rows, envs = buffer.preceding_steps(np.array([1, 1, 0, 4]), np.zeros(4, dtype=np.int64), back=1)
+    np.testing.assert_array_equal(rows, [0, 3, 4])  # distinct steps k = 5, 3, 4, across the wraparound
+    np.testing.assert_array_equal(envs, [0, 0, 0])
+    rows, _ = buffer.preceding_steps(np.array([1]), np.array([0]), back=3)
+    np.testing.assert_array_equal(rows, [3])  # k = 6 - 3 = 3, the episode start
+    rows, _ = buffer.preceding_steps(np.array([1, 3]), np.array([0, 0]), back=4)
+    assert rows.size == 0  # before the episode start
+    rows, _ = buffer.preceding_steps(np.array([2]), np.array([0]), back=1)
+    assert rows.size == 0  # k = 1 was overwritten
+    with pytest.raises(ValueError, match="back must be >= 1"):
+        buffer.preceding_steps(np.array([1]), np.array([0]), back=0)
+
+
+def test_encoder_inputs_match_the_samples_and_write_latents_checks():
+    buffer = filled_buffer()
+    rows, envs = np.array([4, 3, 0]), np.array([0, 1, 0])
+    inputs = buffer.encoder_inputs(rows, envs)
+    data = buffer.get_steps(rows, envs)
+    for name in ("observations", "prev_actions", "firsts", "context", "context_mask"):
+        th.testing.assert_close(getattr(inputs, name), getattr(data, name))
+    buffer.write_latents(rows, envs, np.full((3, 1), 7.0))
+    np.testing.assert_array_equal(buffer.latents[rows, envs, 0], [7, 7, 7])
+    np.testing.assert_array_equal(buffer.latent_written_at[rows, envs], [6, 6, 6])
+    with pytest.raises(ValueError, match="non-finite"):
+        buffer.write_latents(rows, envs, np.full((3, 1), np.nan))
+    with pytest.raises(ValueError, match="shape"):
+        buffer.write_latents(rows, envs, np.zeros((2, 1)))
+    np.testing.assert_array_equal(buffer.latents[rows, envs, 0], [7, 7, 7])  # unchanged by the refusals

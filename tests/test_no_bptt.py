@@ -27,13 +27,13 @@ def filled_model(lags) -> SAC:
 
 def capture_samples(model: SAC) -> list:
     captured = []
-    sample = model.replay_buffer.sample
+    get_steps = model.replay_buffer.get_steps  # train() samples the rows, then gathers them here
 
     def spy(*args, **kwargs):
-        captured.append(sample(*args, **kwargs))
+        captured.append(get_steps(*args, **kwargs))
         return captured[-1]
 
-    model.replay_buffer.sample = spy
+    model.replay_buffer.get_steps = spy
     return captured
 
 

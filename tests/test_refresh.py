@@ -34,8 +34,8 @@ def test_sampled_slots_hold_current_means():
     buffer.latents[: buffer.size()] = rng.normal(size=buffer.latents[: buffer.size()].shape)  # stale on purpose
     before = buffer.latents.copy()
     captured = []
-    sample = buffer.sample
-    buffer.sample = lambda *a, **k: captured.append(sample(*a, **k)) or captured[-1]
+    get_steps = buffer.get_steps
+    buffer.get_steps = lambda *a, **k: captured.append(get_steps(*a, **k)) or captured[-1]
     model.train(gradient_steps=1, batch_size=24)
     data = captured[0]
     aerr = model.policy.aerr
@@ -89,3 +89,69 @@ def test_warm_up_latents_match_the_encoder():
             data.observations, data.prev_actions, data.firsts, data.context, data.context_mask
         )
     np.testing.assert_allclose(data.latents.numpy(), mu.mean.numpy(), rtol=1e-5, atol=1e-5)
+
+
+def episode_start_rows(buffer, length: int) -> np.ndarray:
+    """Rows where a stored episode of env 0 starts and runs ``length`` steps in order."""
+    starts = []
+    for row in np.flatnonzero(buffer.episode_steps[: buffer.size(), 0] == 0):
+        rows = row + np.arange(length)
+        if rows[-1] < buffer.size() and np.array_equal(buffer.episode_steps[rows, 0], np.arange(length)):
+            starts.append(row)
+    return np.array(starts)
+
+
+def recurrent_means(model: SAC, rows: np.ndarray) -> np.ndarray:
+    """mu_t of env 0 along stored steps from an episode start, by the acting memory (a fresh recurrent pass)."""
+    buffer, policy = model.replay_buffer, model.policy
+    memory, means = policy.initial_memory(1), []
+    with th.no_grad():
+        for row in rows:
+            mu = policy.encode_step(th.as_tensor(buffer.observations[""][row, :1]), memory).numpy()
+            memory = policy.advance_memory(memory, mu, buffer.actions[row, :1])
+            means.append(mu[0])
+    return np.stack(means)
+
+
+def test_refresh_run_makes_the_context_the_current_encoders():
+    """Re-encoding a whole episode prefix in order gives what the acting memory computes from scratch."""
+    model = frozen_encoder_model()
+    buffer = model.replay_buffer
+    rng = np.random.default_rng(1)
+    buffer.latents[: buffer.size()] = rng.normal(size=buffer.latents[: buffer.size()].shape)  # stale on purpose
+    start = episode_start_rows(buffer, 12)[0]
+    t = start + 10  # step 10 of its episode
+    before = buffer.latents.copy()
+    model._refresh_run(np.array([t]), np.array([0]), length=10)
+    expected = recurrent_means(model, start + np.arange(10))
+    np.testing.assert_allclose(buffer.latents[start : start + 10, 0], expected, rtol=1e-5, atol=1e-5)
+    touched = np.zeros(buffer.latents.shape[:2], dtype=bool)
+    touched[start : start + 10, 0] = True
+    np.testing.assert_array_equal(buffer.latents[~touched], before[~touched])  # t itself and the rest untouched
+
+    # a shorter run rewrites only the last `length` steps before t, starting from the stored context
+    buffer.latents[: buffer.size()] = before[: buffer.size()]
+    model._refresh_run(np.array([t]), np.array([0]), length=3)
+    changed = np.flatnonzero(np.any(buffer.latents[:, 0] != before[:, 0], axis=1))
+    np.testing.assert_array_equal(changed, t - np.arange(3, 0, -1))
+    # the run never reaches back past its episode start
+    buffer.latents[: buffer.size()] = before[: buffer.size()]
+    model._refresh_run(np.array([start + 2]), np.array([0]), length=8)
+    changed = np.flatnonzero(np.any(buffer.latents[:, 0] != before[:, 0], axis=1))
+    np.testing.assert_array_equal(changed, [start, start + 1])
+
+
+def test_refresh_run_in_training_and_off_switch():
+    model = frozen_encoder_model()
+    model.policy.refresh_run = 4
+    before = model.replay_buffer.latents.copy()
+    model.train(gradient_steps=1, batch_size=8)
+    # up to 8 sampled steps, 8 successors and 4 x 8 run steps were written
+    n_changed = int(np.any(model.replay_buffer.latents != before, axis=-1).sum())
+    assert 8 < n_changed <= 8 * (2 + 4)
+
+    frozen = frozen_encoder_model(refresh=False)
+    frozen.policy.refresh_run = 4
+    before = frozen.replay_buffer.latents.copy()
+    frozen.train(gradient_steps=2, batch_size=8)
+    np.testing.assert_array_equal(frozen.replay_buffer.latents, before)

@@ -215,3 +215,15 @@ def test_a_model_saves_its_resolved_defaults_and_old_image_files_load_as_built(t
     loaded.save(tmp_path / "again.zip")  # saved again, it records its settings in full
     again = SAC.load(tmp_path / "again.zip", device="cpu").policy_kwargs["conv_layers"]
     assert validate_conv_layers(again) == validate_conv_layers(LEGACY_IMAGE_DEFAULTS["conv_layers"])
+
+
+def test_refresh_run_trains_saves_and_checks_its_value(tmp_path):
+    model = tiny_image_model(refresh_run=2)
+    assert model.policy.refresh_run == 2
+    model.learn(40)  # 10 updates, each re-encoding up to 2 stored frames before each sampled step
+    assert np.isfinite(model.replay_buffer.latents).all()
+    model.save(tmp_path / "run")
+    assert SAC.load(tmp_path / "run", device="cpu").policy.refresh_run == 2
+    for bad in (-1, 1.5, True, "2"):
+        with pytest.raises(ValueError, match="refresh_run"):
+            tiny_image_model(refresh_run=bad)

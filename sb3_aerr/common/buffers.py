@@ -10,7 +10,7 @@ from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_aerr.common.torch_layers import OBS_KEY, recall_dim, recall_image_keys, validate_obs_lags
-from sb3_aerr.common.type_aliases import AERRReplayBufferSamples, TensorObs
+from sb3_aerr.common.type_aliases import AERREncoderInputs, AERRReplayBufferSamples, TensorObs
 
 # Row counter of a row never written: far from any real counter minus a lag.
 _UNWRITTEN = np.iinfo(np.int64).min // 2
@@ -233,6 +233,14 @@ class AERRReplayBuffer(ReplayBuffer):
         :param batch_size: number of steps
         :param env: a ``VecNormalize`` to normalise observations and rewards with, if any
         """
+        return self.get_steps(*self.sample_steps(batch_size), env)
+
+    def sample_steps(self, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Rows and env columns of ``batch_size`` steps drawn as :meth:`sample` draws them.
+
+        :return: rows ``[B]`` and env columns ``[B]``
+        """
         n_rows = self.size()
         if n_rows == 0:
             raise RuntimeError("the AERR replay buffer is empty")
@@ -246,7 +254,54 @@ class AERRReplayBuffer(ReplayBuffer):
             envs[bad] = np.random.randint(0, self.n_envs, size=int(bad.sum()))
         else:
             raise RuntimeError("could not sample steps with a known successor from the AERR replay buffer")
-        return self.get_steps(rows, envs, env)
+        return rows, envs
+
+    def preceding_steps(self, rows: np.ndarray, envs: np.ndarray, back: int) -> tuple[np.ndarray, np.ndarray]:
+        """
+        The distinct steps ``t - back`` of the given steps ``t`` that are stored in the same episode.
+
+        :param rows: rows of ``t`` ``[B]``
+        :param envs: env columns ``[B]``
+        :param back: how many steps back, ``>= 1``
+        :return: rows ``[N]`` and env columns ``[N]``, ``N <= B``, each step once
+        """
+        if back < 1:
+            raise ValueError(f"back must be >= 1, got {back}")
+        rows, envs = np.asarray(rows, dtype=np.int64), np.asarray(envs, dtype=np.int64)
+        earlier = (rows - back) % self.buffer_size
+        stored = (self.episode_steps[rows, envs] >= back) & (self.row_counter[earlier] == self.row_counter[rows] - back)
+        keys = np.unique(earlier[stored] * self.n_envs + envs[stored])
+        return keys // self.n_envs, keys % self.n_envs
+
+    def encoder_inputs(self, rows: np.ndarray, envs: np.ndarray, env: VecNormalize | None = None) -> AERREncoderInputs:
+        """What the posterior reads for the given stored steps: ``O_t``, ``A_{t-1}``, ``first_t`` and ``C_t``."""
+        rows, envs = np.asarray(rows, dtype=np.int64), np.asarray(envs, dtype=np.int64)
+        context, mask, _ = self.context(rows, envs, 0)
+        firsts = (self.episode_steps[rows, envs] == 0).astype(np.float32)
+        return AERREncoderInputs(
+            observations=self._obs_to_torch(self._normalize_obs(self.observations_at(rows, envs), env)),
+            prev_actions=self.to_torch(self.prev_actions[rows, envs]),
+            firsts=self.to_torch(firsts.reshape(-1, 1)),
+            context=self.to_torch(context),
+            context_mask=self.to_torch(mask.astype(np.float32)),
+        )
+
+    def write_latents(self, rows: np.ndarray, envs: np.ndarray, latents: np.ndarray) -> None:
+        """
+        Write recomputed latents ``mu_t`` of the given stored steps (a refresh; nothing with
+        ``refresh_latents=False``).
+
+        :param latents: ``[N, D]``, finite
+        """
+        latents = np.asarray(latents, dtype=np.float32)
+        if latents.shape != (len(rows), self.latent_dim):
+            raise ValueError(f"latents must have shape {(len(rows), self.latent_dim)}, got {latents.shape}")
+        if not np.all(np.isfinite(latents)):
+            raise ValueError("refusing to write non-finite latents into the replay buffer")
+        if not self.refresh_latents:
+            return
+        self.latents[rows, envs] = latents
+        self.latent_written_at[rows, envs] = self.n_adds - 1
 
     def context(
         self, rows: np.ndarray, envs: np.ndarray, step_offset: int = 0

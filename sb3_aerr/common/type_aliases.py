@@ -52,6 +52,16 @@ class AERRReplayBufferSamples(NamedTuple):
     past_images_known: th.Tensor | None = None  # 1 where a past frame was drawn          [B]
 
 
+class AERREncoderInputs(NamedTuple):
+    """What the posterior ``q(Z_t | O_t, A_{t-1}, first_t, C_t)`` reads for stored steps (replay data)."""
+
+    observations: TensorObs  # O_t                        [B, *obs_shape]
+    prev_actions: th.Tensor  # A_{t-1}, zeros at a start  [B, A]
+    firsts: th.Tensor  # first_t as 0/1                   [B, 1]
+    context: th.Tensor  # C_t = Z_{t-k} (zeros if absent) [B, L, D]
+    context_mask: th.Tensor  # 1 where Z_{t-k} is stored  [B, L]
+
+
 class AERRMemory(NamedTuple):
     """
     Recurrent acting state of an AERR agent, one row per environment.

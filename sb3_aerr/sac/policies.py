@@ -270,6 +270,12 @@ class AERRPolicy(SACPolicy):
         that the latent pays for what the dynamics need and the world model of imagination is trained
         on observations. Needs the forward prior with ``forward_uses_action``. 0: off. Not in the paper.
         ``None``: by space (0 for both)
+    :param refresh_run: Number of stored steps before each sampled step ``t`` that an update first
+        re-encodes, oldest first, each from the latents just written before it, and writes back
+        (no gradient: still no BPTT). ``t``'s context then holds latents of the current encoder up
+        to ``refresh_run`` steps back, where the paper's refresh (0) moves freshness one step back
+        per sample. Costs ``refresh_run`` gradient-free posterior passes (the trunk included) per
+        update. Not in the paper
     """
 
     def __init__(
@@ -317,6 +323,7 @@ class AERRPolicy(SACPolicy):
         conv_layers: Sequence[Sequence[int]] | None = None,
         reward_loss_weight: float | None = None,
         predict_loss_weight: float | None = None,
+        refresh_run: int = 0,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"AERRPolicy needs a continuous Box action space, got {action_space}")
@@ -363,6 +370,9 @@ class AERRPolicy(SACPolicy):
         if sac_input not in SAC_INPUTS:
             raise ValueError(f"sac_input must be one of {SAC_INPUTS}, got {sac_input!r}")
         self.sac_input = sac_input
+        if isinstance(refresh_run, bool) or not isinstance(refresh_run, (int, np.integer)) or refresh_run < 0:
+            raise ValueError(f"refresh_run must be an integer >= 0, got {refresh_run!r}")
+        self.refresh_run = int(refresh_run)
         if features_extractor_class is None:
             if is_image_space(observation_space, check_channels=False, normalized_image=not normalize_images):
                 features_extractor_class = AERRCnnExtractor
@@ -440,6 +450,7 @@ class AERRPolicy(SACPolicy):
             linear_skip=linear_skip,
             obs_lags=obs_lags,
             conv_layers=[list(layer) for layer in conv_layers],
+            refresh_run=self.refresh_run,
         )
         self.obs_lags = obs_lags
         self.latent_dim = latent_dim

@@ -214,7 +214,10 @@ class SAC(SB3SAC):
         logs: dict[str, list[th.Tensor]] = defaultdict(list)
 
         for gradient_step in range(gradient_steps):
-            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            rows, env_indices = self.replay_buffer.sample_steps(batch_size)
+            if policy.refresh_run > 0:
+                self._refresh_run(rows, env_indices, policy.refresh_run)
+            data = self.replay_buffer.get_steps(rows, env_indices, env=self._vec_normalize_env)
 
             # 1. Representation: one time step of the recurrent CVAE. C_t is replay data, not graph.
             out = aerr(
@@ -328,6 +331,25 @@ class SAC(SB3SAC):
         means = th.stack([th.stack(logs[name]).float().mean() for name in names]).tolist()  # one sync
         for name, value in zip(names, means, strict=True):
             self.logger.record(name, value)
+
+    def _refresh_run(self, rows: np.ndarray, env_indices: np.ndarray, length: int) -> None:
+        """
+        Re-encode the ``length`` stored steps before each sampled step, oldest first, and write each
+        ``mu`` back, so that the sampled steps' contexts hold latents of the current encoder (the
+        policy's ``refresh_run``). Gradient-free: each step reads the latents just written as replay data.
+        """
+        aerr = self.policy.aerr
+        with th.no_grad():
+            for back in range(length, 0, -1):
+                run_rows, run_envs = self.replay_buffer.preceding_steps(rows, env_indices, back)
+                if run_rows.size == 0:
+                    continue
+                inputs = self.replay_buffer.encoder_inputs(run_rows, run_envs, env=self._vec_normalize_env)
+                features = aerr.extract_features(aerr.preprocess(inputs.observations))
+                latents = aerr.posterior_mean_from_features(
+                    features, inputs.prev_actions, inputs.firsts, inputs.context, inputs.context_mask
+                )  # mu [N, D]
+                self.replay_buffer.write_latents(run_rows, run_envs, latents.cpu().numpy())
 
     @staticmethod
     def _check_finite(terms: dict[str, th.Tensor]) -> None:

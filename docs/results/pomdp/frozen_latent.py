@@ -3,7 +3,10 @@ model's frozen encoder, run recurrently inside an observation wrapper; 10 evalua
 2500 steps on env seed 10000 (the diagnostic protocol). Does SAC learn on that latent once it stops
 moving?
 
-    python docs/results/pomdp/frozen_latent.py MODEL.zip [TASK_ID]
+    python docs/results/pomdp/frozen_latent.py MODEL.zip [TASK_ID] [--standardize]
+
+With ``--standardize`` (section 6) each dimension of mu_t is standardised by its mean and standard deviation
+over 20 random-action episodes (env seeds 20000+), as the probes' inputs are.
 """
 
 import sys
@@ -21,7 +24,10 @@ th.set_num_threads(1)
 aerr_model = SAC.load(sys.argv[1], device="cpu")
 policy = aerr_model.policy
 policy.set_training_mode(False)
-task = sys.argv[2] if len(sys.argv) > 2 else "Pendulum-V-v0"
+STANDARDIZE = "--standardize" in sys.argv
+args = [arg for arg in sys.argv[1:] if arg != "--standardize"]
+task = args[1] if len(args) > 1 else "Pendulum-V-v0"
+SHIFT, SCALE = np.zeros(policy.latent_dim, np.float32), np.ones(policy.latent_dim, np.float32)
 
 
 class FrozenLatent(gym.Wrapper):
@@ -36,7 +42,7 @@ class FrozenLatent(gym.Wrapper):
     def _encode(self, observation: np.ndarray) -> np.ndarray:
         with th.no_grad():
             self.mu = policy.encode_step(th.as_tensor(observation[None], dtype=th.float32), self.memory).numpy()
-        return self.mu[0]
+        return (self.mu[0] - SHIFT) / SCALE
 
     def reset(self, **kwargs):
         observation, info = self.env.reset(**kwargs)
@@ -51,6 +57,19 @@ class FrozenLatent(gym.Wrapper):
 
 def make() -> gym.Env:
     return FrozenLatent(gym.make(task))
+
+
+if STANDARDIZE:
+    probe_env, rows = make(), []
+    probe_env.action_space.seed(0)
+    for episode in range(20):
+        latent, _ = probe_env.reset(seed=20000 + episode)
+        done = False
+        while not done:
+            rows.append(latent)
+            latent, _, terminated, truncated, _ = probe_env.step(probe_env.action_space.sample())
+            done = terminated or truncated
+    SHIFT, SCALE = np.mean(rows, 0), np.std(rows, 0) + 1e-6
 
 
 model = SB3SAC("MlpPolicy", make(), seed=0)

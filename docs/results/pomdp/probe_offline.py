@@ -79,7 +79,26 @@ def probes(latents: np.ndarray, states: np.ndarray, steps: np.ndarray, settled: 
         predicted = net(th.as_tensor(x_test, dtype=th.float32)).numpy()
     mlp, mlp_late = r2(predicted, y_test), r2(predicted[late], y_test[late])
     names = ("cos", "sin", "omega")
+    # The reverse probe: how much of mu_t's variance the true state explains (from step `settled` on).
+    # What it leaves is history that SAC's critic must learn to ignore (past actions, past velocities).
+    th.manual_seed(0)
+    s_fit, s_test = th.as_tensor(y_fit, dtype=th.float32), th.as_tensor(y_test, dtype=th.float32)
+    reverse = th.nn.Sequential(th.nn.Linear(3, 128), th.nn.ReLU(), th.nn.Linear(128, 128), th.nn.ReLU(), th.nn.Linear(128, xf.shape[1]))
+    optimizer = th.optim.Adam(reverse.parameters(), lr=1e-3)
+    fit_late = th.as_tensor(steps[:half] >= settled)
+    s_late, x_late = s_fit[fit_late], xf[fit_late]
+    for _ in range(1500):
+        index = th.randint(0, len(s_late), (256,))
+        loss = (reverse(s_late[index]) - x_late[index]).pow(2).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    with th.no_grad():
+        mu_pred = reverse(s_test[late]).numpy()
+    mu_true = x_test[late]
+    state_explains = 1 - ((mu_pred - mu_true) ** 2).sum() / ((mu_true - mu_true.mean(0)) ** 2).sum()
     return {
+        "state_explains_mu": float(state_explains),
         **{f"ridge_{n}": float(v) for n, v in zip(names, ridge)},
         **{f"mlp_{n}": float(v) for n, v in zip(names, mlp)},
         **{f"mlp_{n}_after{settled}": float(v) for n, v in zip(names, mlp_late)},
