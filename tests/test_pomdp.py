@@ -325,3 +325,10 @@ def test_recurrent_ppo_run(tmp_path: Path) -> None:
     # A rollout is 64 steps: the 50-step target ends at 64, the 100-step one at 128.
     assert [(int(r["target"]), int(r["num_timesteps"])) for r in rows] == [(50, 64), (100, 128)]
     assert not (spec.directory / "replay_buffer.pkl").exists()
+
+
+def test_curve_styles_differ_for_many_methods() -> None:
+    styles = [bench.curve_style(i) for i in range(40)]
+    assert len(set(styles)) == 40  # every method of a figure looks different
+    assert styles[:10] == [(i, "-") for i in range(10)]  # the first ten: plain colours, solid
+    assert styles[10] == (0, "--")

@@ -656,6 +656,18 @@ def _published_lines(task: str) -> list[str]:
     return lines
 
 
+LINE_STYLES: tuple[str, ...] = ("-", "--", ":", "-.")
+
+
+def curve_style(index: int) -> tuple[int, str]:
+    """
+    Colour (an index into matplotlib's 10-colour ``tab10``) and line style of the ``index``-th method
+    of a figure: the colours first, then the same colours dashed, dotted and dash-dotted, so that up
+    to 40 methods look different.
+    """
+    return index % 10, LINE_STYLES[(index // 10) % len(LINE_STYLES)]
+
+
 def plot_task(task: str, out: Path) -> Path | None:
     """
     Write ``OUT/TASK.png``: evaluation return against env steps, each seed thin, the mean over
@@ -671,19 +683,24 @@ def plot_task(task: str, out: Path) -> Path | None:
     curves = load_curves(out, task)
     if not curves:
         return None
-    fig, ax = plt.subplots(figsize=(8, 5))
-    for name, seeds in curves.items():
+    many = len(curves) > 6  # the legend then goes beside the axes
+    fig, ax = plt.subplots(figsize=(11.5 if many else 8, 5))
+    palette = [plt.get_cmap("tab10")(i) for i in range(10)]
+    for index, (name, seeds) in enumerate(curves.items()):
+        color_index, style = curve_style(index)
         common = sorted(set.intersection(*({int(r["target"]) for r in rows} for rows in seeds.values())))
         picked = [[row_at(rows, b) for rows in seeds.values()] for b in common]
         x = [np.mean([r["num_timesteps"] for r in at if r]) for at in picked]
         y = [np.mean([r["mean_return"] for r in at if r]) for at in picked]
         text = f"{label(name)} ({len(seeds)} seed{'s' if len(seeds) > 1 else ''})"
-        (line,) = ax.plot(x, y, lw=2.2, marker="o", ms=3, label=text)
+        color = palette[color_index]
+        ax.plot(x, y, lw=2.2, ls=style, marker="o", ms=3, color=color, label=text)
         for rows in seeds.values():
             ax.plot(
                 [r["num_timesteps"] for r in rows],
                 [r["mean_return"] for r in rows],
-                color=line.get_color(),
+                color=color,
+                ls=style,
                 lw=0.8,
                 alpha=0.5,
             )
@@ -698,7 +715,10 @@ def plot_task(task: str, out: Path) -> Path | None:
         title=f"{task} (bold: mean over seeds; thin: each seed)",
     )
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    if many:
+        ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    else:
+        ax.legend(fontsize=8)
     fig.tight_layout()
     path = out / f"{task}.png"
     fig.savefig(path, dpi=110)

@@ -5,7 +5,7 @@ steps on env seed 10000. A memory that needs K steps to infer the angle can do n
 HIDE=cos only cos th is zeroed for those K steps, sin th shows from step 2 on (what one velocity change
 tells: Pendulum-V's memories read sin th at R2 0.93-0.98 from step 1-4 on, cos th only from step 10-20).
 
-    python docs/results/pomdp/masked_start.py K [STEPS] [HIDE: angle (default) or cos]
+    python docs/results/pomdp/masked_start.py K [STEPS] [HIDE: angle (default) or cos] [SEED (default 0)]
 """
 
 import sys
@@ -21,6 +21,7 @@ K = int(sys.argv[1])
 STEPS = int(sys.argv[2]) if len(sys.argv) > 2 else 10000
 HIDE = sys.argv[3] if len(sys.argv) > 3 else "angle"
 assert HIDE in ("angle", "cos"), HIDE
+SEED = int(sys.argv[4]) if len(sys.argv) > 4 else 0
 
 
 class MaskedStart(gym.Wrapper):
@@ -51,10 +52,10 @@ class MaskedStart(gym.Wrapper):
         return self._mask(obs), reward, terminated, truncated, info
 
 
-model = SAC("MlpPolicy", MaskedStart(gym.make("Pendulum-v1")), seed=0)
+model = SAC("MlpPolicy", MaskedStart(gym.make("Pendulum-v1")), seed=SEED)
 for _ in range(STEPS // 2500):
     model.learn(2500, reset_num_timesteps=False)
     eval_env = MaskedStart(gym.make("Pendulum-v1"))
     eval_env.reset(seed=10000)
     mean_return, std_return = evaluate_policy(model, eval_env, n_eval_episodes=10, warn=False)
-    print(f"K={K} hide={HIDE} {model.num_timesteps} steps: {mean_return:.1f} +- {std_return:.1f}", flush=True)
+    print(f"K={K} hide={HIDE} seed={SEED} {model.num_timesteps} steps: {mean_return:.1f} +- {std_return:.1f}", flush=True)
