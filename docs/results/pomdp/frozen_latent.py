@@ -6,7 +6,8 @@ moving?
     python docs/results/pomdp/frozen_latent.py MODEL.zip [TASK_ID] [--standardize]
 
 With ``--standardize`` (section 6) each dimension of mu_t is standardised by its mean and standard deviation
-over 20 random-action episodes (env seeds 20000+), as the probes' inputs are.
+over 20 random-action episodes (env seeds 20000+), as the probes' inputs are. With ``--belief`` SAC reads the
+posterior's log standard deviation beside its mean (a belief state: what the memory does not know yet).
 """
 
 import sys
@@ -25,9 +26,22 @@ aerr_model = SAC.load(sys.argv[1], device="cpu")
 policy = aerr_model.policy
 policy.set_training_mode(False)
 STANDARDIZE = "--standardize" in sys.argv
-args = [arg for arg in sys.argv[1:] if arg != "--standardize"]
+BELIEF = "--belief" in sys.argv
+args = [arg for arg in sys.argv[1:] if arg not in ("--standardize", "--belief")]
 task = args[1] if len(args) > 1 else "Pendulum-V-v0"
-SHIFT, SCALE = np.zeros(policy.latent_dim, np.float32), np.ones(policy.latent_dim, np.float32)
+WIDTH = policy.latent_dim * (2 if BELIEF else 1)
+SHIFT, SCALE = np.zeros(WIDTH, np.float32), np.ones(WIDTH, np.float32)
+
+
+def posterior_step(observation: th.Tensor, memory) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and log standard deviation of q(Z_t | O_t, A_{t-1}, first_t, C_t), as encode_step computes the mean."""
+    lags = np.asarray(policy.lags)
+    context = th.as_tensor(memory.latents[:, lags - 1])
+    mask = th.as_tensor(memory.episode_steps[:, None] >= lags[None]).float()
+    firsts = th.as_tensor(memory.episode_steps == 0).float().view(-1, 1)
+    features = policy.aerr.extract_features(policy.aerr.preprocess(observation))
+    posterior = policy.aerr.posterior_from_features(features, th.as_tensor(memory.prev_actions), firsts, context, mask)
+    return posterior.mean.numpy(), posterior.log_std.numpy()
 
 
 class FrozenLatent(gym.Wrapper):
@@ -35,14 +49,15 @@ class FrozenLatent(gym.Wrapper):
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (policy.latent_dim,), np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (WIDTH,), np.float32)
         self.memory = policy.initial_memory(1)
         self.mu = np.zeros((1, policy.latent_dim), np.float32)
 
     def _encode(self, observation: np.ndarray) -> np.ndarray:
         with th.no_grad():
-            self.mu = policy.encode_step(th.as_tensor(observation[None], dtype=th.float32), self.memory).numpy()
-        return (self.mu[0] - SHIFT) / SCALE
+            self.mu, log_std = posterior_step(th.as_tensor(observation[None], dtype=th.float32), self.memory)
+        read = np.concatenate([self.mu[0], log_std[0]]) if BELIEF else self.mu[0]
+        return (read - SHIFT) / SCALE
 
     def reset(self, **kwargs):
         observation, info = self.env.reset(**kwargs)
