@@ -293,11 +293,19 @@ class AERRReplayBuffer(ReplayBuffer):
 
         :param latents: ``[N, D]``, finite
         """
+        self._store_latents(rows, envs, self._checked_latents(latents, len(rows)))
+
+    def _checked_latents(self, latents: np.ndarray, count: int) -> np.ndarray:
+        """``latents`` as float32 ``[count, D]``, refused (ValueError) if another shape or not finite."""
         latents = np.asarray(latents, dtype=np.float32)
-        if latents.shape != (len(rows), self.latent_dim):
-            raise ValueError(f"latents must have shape {(len(rows), self.latent_dim)}, got {latents.shape}")
+        if latents.shape != (count, self.latent_dim):
+            raise ValueError(f"latents must have shape {(count, self.latent_dim)}, got {latents.shape}")
         if not np.all(np.isfinite(latents)):
             raise ValueError("refusing to write non-finite latents into the replay buffer")
+        return latents
+
+    def _store_latents(self, rows: np.ndarray, envs: np.ndarray, latents: np.ndarray) -> None:
+        """Write checked latents at the given steps, stamped now (nothing with ``refresh_latents=False``)."""
         if not self.refresh_latents:
             return
         self.latents[rows, envs] = latents
@@ -426,23 +434,12 @@ class AERRReplayBuffer(ReplayBuffer):
         :param latents: ``mu_t`` ``[B, D]``, finite
         :param next_latents: ``mu_{t+1}`` ``[B, D]``, finite
         """
-        latents = np.asarray(latents, dtype=np.float32)
-        next_latents = np.asarray(next_latents, dtype=np.float32)
-        shape = (len(samples.positions), self.latent_dim)
-        if latents.shape != shape or next_latents.shape != shape:
-            raise ValueError(f"latents must have shape {shape}, got {latents.shape} and {next_latents.shape}")
-        if not (np.all(np.isfinite(latents)) and np.all(np.isfinite(next_latents))):
-            raise ValueError("refusing to write non-finite latents into the replay buffer")
-        if not self.refresh_latents:
-            return
-        rows, envs = samples.positions, samples.env_indices
-        now = self.n_adds - 1
-        self.latents[rows, envs] = latents
-        self.latent_written_at[rows, envs] = now
-        has_next = samples.next_in_buffer
-        next_rows = (rows[has_next] + 1) % self.buffer_size
-        self.latents[next_rows, envs[has_next]] = next_latents[has_next]
-        self.latent_written_at[next_rows, envs[has_next]] = now
+        # Both are checked before either is written, so a refused call leaves the buffer as it was.
+        latents = self._checked_latents(latents, len(samples.positions))
+        next_latents = self._checked_latents(next_latents, len(samples.positions))
+        rows, envs, has_next = samples.positions, samples.env_indices, samples.next_in_buffer
+        self._store_latents(rows, envs, latents)
+        self._store_latents((rows[has_next] + 1) % self.buffer_size, envs[has_next], next_latents[has_next])
 
     def mean_latent_age(self) -> float:
         """Mean number of env steps since each stored latent was written, over the whole buffer."""
