@@ -213,11 +213,12 @@ def test_recall_image_term_is_the_calibrated_nll_of_the_drawn_frame():
         aerr_loss(forward, **common)
 
 
-def test_image_recall_decodes_the_lag_heads_latent_and_trains_it_without_bptt():
-    th.manual_seed(0)
+def image_recall_model() -> AERRModel:
+    """A tiny image model with lags (1, 2, 4) that recalls the frames 2 and 4 steps back."""
     from sb3_aerr.common.torch_layers import AERRCnnExtractor
 
-    model = AERRModel(
+    th.manual_seed(0)
+    return AERRModel(
         IMAGE_SPACE,
         ACT_SPACE,
         AERRCnnExtractor(IMAGE_SPACE, features_dim=16, channels=(4, 4, 4, 4)),
@@ -229,6 +230,10 @@ def test_image_recall_decodes_the_lag_heads_latent_and_trains_it_without_bptt():
         image_channels=(4, 4, 4, 4),
         obs_lags=(2, 4),
     )
+
+
+def test_image_recall_decodes_the_lag_heads_latent_and_trains_it_without_bptt():
+    model = image_recall_model()
     assert model.recall_image_keys == ("obs",) and model.recall_dim == 0 and not hasattr(model, "recall_head")
     model.eval()  # no sampling noise in what we compare; the decoder is deterministic either way
     obs = th.randint(0, 256, (2, 1, 36, 36), dtype=th.uint8)
@@ -251,3 +256,38 @@ def test_image_obs_lags_train_and_log_the_recall_term():
     model.learn(60)
     values = model.logger.name_to_value
     assert "aerr/recall_image" in values and np.isfinite(values["aerr/mse_recall_image"])
+
+
+def test_image_recall_of_a_batch_prefix_decodes_those_samples_only():
+    model = image_recall_model().eval()
+    obs = th.randint(0, 256, (3, 1, 36, 36), dtype=th.uint8)
+    out = model(obs, th.zeros(3, 1), th.zeros(3, 1), th.randn(3, 3, 3), th.ones(3, 3), th.tensor([1]))
+    assert out.recalled_images is not None and out.recalled_images["obs"].shape == (1, 1, 36, 36)
+    th.testing.assert_close(out.recalled_images["obs"], model.decode_images(out.decoded.lags[:1, 2])["obs"])
+    with pytest.raises(AssertionError):
+        model(obs, th.zeros(3, 1), th.zeros(3, 1), th.randn(3, 3, 3), th.ones(3, 3), th.zeros(4, dtype=th.long))
+
+
+@pytest.mark.parametrize(("fraction", "decoded"), [(1.0, 8), (0.25, 2), (0.01, 1)])
+def test_recall_fraction_sets_how_many_past_frames_an_update_decodes(fraction, decoded, tmp_path):
+    from tests.test_settings import tiny_image_model
+
+    model = tiny_image_model(obs_lags="lags", likelihood="calibrated_dims", recall_fraction=fraction)
+    model.learn(30)  # the warm-up fills the buffer
+    sizes = []
+    heads = model.policy.aerr.observation_heads["obs"]
+    hook = heads.register_forward_hook(lambda module, inputs, output: sizes.append(len(output)))
+    model.train(1, batch_size=8)
+    hook.remove()
+    assert sorted(sizes) == sorted([8, decoded])  # the current frames, then the recalled ones
+    assert np.isfinite(model.logger.name_to_value["aerr/recall_image"])
+    model.save(tmp_path / "m")
+    assert SAC.load(tmp_path / "m", device="cpu").policy.recall_fraction == fraction
+
+
+@pytest.mark.parametrize("bad", [0, 0.0, -0.5, 1.5, float("nan"), True, "0.5", None])
+def test_bad_recall_fraction_is_refused(bad):
+    from tests.test_settings import tiny_image_model
+
+    with pytest.raises(ValueError, match="recall_fraction"):
+        tiny_image_model(obs_lags="lags", recall_fraction=bad)

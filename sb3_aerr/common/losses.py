@@ -178,9 +178,10 @@ def aerr_loss(
     :param past_known: 1 where ``O_{t-k}`` is stored in the same episode ``[B, Lo]``
     :param obs_lags: the lags of ``past_observations``, for the term names
     :param recall_weight: weight of each past-observation term (and of the past-frame term)
-    :param past_images: for image parts with ``obs_lags``: one stored past frame ``O_{t-k}`` a sample
-        (the decoder's scale, e.g. [0, 1]), the target of ``forward.recalled_images`` ``[B, C, H, W]``
-    :param past_images_known: 1 where a past frame was drawn ``[B]``
+    :param past_images: for image parts with ``obs_lags``: one stored past frame ``O_{t-k}`` for each of
+        the first ``n <= B`` samples (the decoder's scale, e.g. [0, 1]), the target of
+        ``forward.recalled_images`` ``[n, C, H, W]``
+    :param past_images_known: 1 where a past frame was drawn ``[n]``
     :param rewards: ``R_t`` ``[B, 1]``, the target of ``forward.rewards`` (the reward head)
     :param reward_weight: weight of the reward term
     :param next_observations: the preprocessed ``O_{t+1}`` by part, the targets of
@@ -236,12 +237,13 @@ def aerr_loss(
         terms["recall_image"] = th.zeros((), device=prev_actions.device)
         recall_image_mse = th.zeros((), device=prev_actions.device)
         for key, recalled in forward.recalled_images.items():
-            frame_error = (recalled - past_images[key].float()).pow(2)  # [B, C, H, W]
+            assert recalled.shape == past_images[key].shape, (recalled.shape, past_images[key].shape)
+            frame_error = (recalled - past_images[key].float()).pow(2)  # [n, C, H, W]
             nll = gaussian_nll(frame_error, _image_likelihood(likelihood), past_images_known)
             terms["recall_image"] = terms["recall_image"] + nll.mean()
             recall_image_mse = recall_image_mse + _known_mean(
                 frame_error.flatten(1).unsqueeze(1), past_images_known.view(-1, 1)
-            )  # [B, 1, CHW] over the drawn frames
+            )  # [n, 1, CHW] over the drawn frames
     reward_error = None
     if forward.rewards is not None:
         if rewards is None:

@@ -726,8 +726,9 @@ class AERRModel(nn.Module):
         The context is data: it must not require grad (no backpropagation through time).
 
         :param recall_lags: for image parts with ``obs_lags``: the position in ``obs_lags`` of the lag
-            ``k`` whose frame ``O_{t-k}`` each sample recalls ``[B]`` (long); the lag head's mean of
-            ``Z_{t-k}`` is decoded by the image decoders into ``AERRForward.recalled_images``
+            ``k`` whose frame ``O_{t-k}`` each of the first ``n <= B`` samples recalls ``[n]`` (long); the lag
+            head's mean of ``Z_{t-k}`` is decoded by the image decoders into ``AERRForward.recalled_images``
+            ``[n, C, H, W]``
         :param actions: ``A_t`` ``[B, A]``, for the reward head and the one-step prediction (where enabled)
         """
         assert not context.requires_grad, "the context C_t is replay data; it must not carry a graph"
@@ -743,8 +744,9 @@ class AERRModel(nn.Module):
         decoded = self.decode(latents)
         recalled_images = None
         if self.recall_image_keys and recall_lags is not None:
-            positions = th.as_tensor(self._obs_lag_positions, device=latents.device)[recall_lags]
-            lag_latents = decoded.lags[th.arange(len(positions), device=latents.device), positions]  # Z_{t-k} [B, D]
+            assert recall_lags.dim() == 1 and len(recall_lags) <= len(latents), recall_lags.shape
+            positions = th.as_tensor(self._obs_lag_positions, device=latents.device)[recall_lags]  # [n]
+            lag_latents = decoded.lags[th.arange(len(positions), device=latents.device), positions]  # Z_{t-k} [n, D]
             recalled_images = self.decode_images(lag_latents)
         rewards, predicted = None, None
         if actions is not None and self.reward_head is not None:

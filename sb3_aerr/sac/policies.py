@@ -276,6 +276,10 @@ class AERRPolicy(SACPolicy):
         to ``refresh_run`` steps back, where the paper's refresh (0) moves freshness one step back
         per sample. Costs ``refresh_run`` gradient-free posterior passes (the trunk included) per
         update. Not in the paper
+    :param recall_fraction: Fraction of each batch, in (0, 1], whose drawn past frame ``O_{t-k}`` is
+        decoded as a recall target (image parts with ``obs_lags``); the term is the mean over those
+        samples, so its expected gradient is the same and only its variance grows. The extra decoder
+        pass then costs that fraction of a full one
     """
 
     def __init__(
@@ -324,6 +328,7 @@ class AERRPolicy(SACPolicy):
         reward_loss_weight: float | None = None,
         predict_loss_weight: float | None = None,
         refresh_run: int = 0,
+        recall_fraction: float = 1.0,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"AERRPolicy needs a continuous Box action space, got {action_space}")
@@ -373,6 +378,13 @@ class AERRPolicy(SACPolicy):
         if isinstance(refresh_run, bool) or not isinstance(refresh_run, (int, np.integer)) or refresh_run < 0:
             raise ValueError(f"refresh_run must be an integer >= 0, got {refresh_run!r}")
         self.refresh_run = int(refresh_run)
+        if (
+            isinstance(recall_fraction, bool)
+            or not isinstance(recall_fraction, (int, float, np.integer, np.floating))
+            or not 0 < recall_fraction <= 1
+        ):
+            raise ValueError(f"recall_fraction must be a number in (0, 1], got {recall_fraction!r}")
+        self.recall_fraction = float(recall_fraction)
         if features_extractor_class is None:
             if is_image_space(observation_space, check_channels=False, normalized_image=not normalize_images):
                 features_extractor_class = AERRCnnExtractor
@@ -451,6 +463,7 @@ class AERRPolicy(SACPolicy):
             obs_lags=obs_lags,
             conv_layers=[list(layer) for layer in conv_layers],
             refresh_run=self.refresh_run,
+            recall_fraction=self.recall_fraction,
         )
         self.obs_lags = obs_lags
         self.latent_dim = latent_dim

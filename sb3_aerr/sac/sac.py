@@ -218,6 +218,11 @@ class SAC(SB3SAC):
             if policy.refresh_run > 0:
                 self._refresh_run(rows, env_indices, policy.refresh_run)
             data = self.replay_buffer.get_steps(rows, env_indices, env=self._vec_normalize_env)
+            # The past-frame recall targets of the first n samples only (the batch is a random draw).
+            n_recall = max(1, round(policy.recall_fraction * batch_size))
+            past_images = data.past_images
+            if past_images is not None:
+                past_images = aerr.preprocess_images({key: value[:n_recall] for key, value in past_images.items()})
 
             # 1. Representation: one time step of the recurrent CVAE. C_t is replay data, not graph.
             out = aerr(
@@ -226,7 +231,7 @@ class SAC(SB3SAC):
                 data.firsts,
                 data.context,
                 data.context_mask,
-                data.past_image_lags,
+                None if data.past_image_lags is None else data.past_image_lags[:n_recall],
                 actions=data.actions,
             )
             next_parts = aerr.preprocess(data.next_observations)
@@ -248,8 +253,8 @@ class SAC(SB3SAC):
                 past_known=data.past_observations_known,
                 obs_lags=aerr.obs_lags,
                 recall_weight=weights["recall_loss_weight"],
-                past_images=None if data.past_images is None else aerr.preprocess_images(data.past_images),
-                past_images_known=data.past_images_known,
+                past_images=past_images,
+                past_images_known=None if data.past_images_known is None else data.past_images_known[:n_recall],
                 rewards=data.rewards,
                 reward_weight=weights["reward_loss_weight"],
                 next_observations=next_parts,

@@ -96,6 +96,7 @@ def main() -> None:
     parser.add_argument("--env", default="RoombaDock64-v0")
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--work", default="/work/notes/recall")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the fit (its data and its model)")
     parser.add_argument("--score-only", action="store_true")
     args = parser.parse_args()
     th.set_num_threads(1)
@@ -109,7 +110,8 @@ def main() -> None:
     if not args.score_only:
         fit.main(
             ["--env", args.env, "--controller", "scripted", "--steps", str(args.steps), "--minutes", str(args.minutes),
-             "--updates", str(args.updates), "--policy-kwargs", args.kwargs, "--out", model]
+             "--updates", str(args.updates), "--policy-kwargs", args.kwargs, "--seed", str(args.seed),
+             "--out", model]
         )  # fmt: skip
     memory = os.path.join(folder, "mem")
     memory_cli.main(
@@ -125,6 +127,7 @@ def main() -> None:
         "ms_per_update": cost["ms_per_update"],
         "env": args.env,
         "kwargs": json.loads(args.kwargs),
+        "seed": args.seed,
         "updates": int(float(progress[-1]["train/n_updates"])),
         "train_mse_obs": round(float(progress[-1].get("aerr/mse_obs") or "nan"), 4),
         **frame_scores(model, args.env),
