@@ -163,7 +163,7 @@ def test_files_saved_before_the_predictive_targets_load_without_them(tmp_path, m
     from sb3_aerr.sac import policies
 
     new = SAC("AERRPolicy", gym.make("Pendulum-v1"), buffer_size=200, device="cpu", policy_kwargs=dict(SMALL))
-    assert new.policy_kwargs["reward_loss_weight"] == policies.VECTOR_DEFAULTS["reward_loss_weight"] == 1.0
+    assert new.policy_kwargs["reward_loss_weight"] == policies.VECTOR_DEFAULTS["reward_loss_weight"] == 30.0
     # A format-1 file: built without the heads, and the two weights absent from its policy_kwargs,
     # which then meant no heads, whatever a later version's defaults are.
     kwargs = dict(SMALL, reward_loss_weight=0.0, predict_loss_weight=0.0)

@@ -60,7 +60,7 @@ def test_objective_defaults_by_space():
     vector = SAC("AERRPolicy", "Pendulum-P-v0", buffer_size=500, device="cpu").policy
     assert vector.likelihood == "calibrated_dims" and vector.loss_weights["lag_loss_weight"] == 0.05
     assert vector.obs_lags == vector.lags == (1, 2, 4, 8) and vector.aerr.latent_bound is None
-    assert vector.loss_weights["reward_loss_weight"] == 1.0 and vector.aerr.reward_head is not None
+    assert vector.loss_weights["reward_loss_weight"] == 30.0 and vector.aerr.reward_head is not None
     assert vector.loss_weights["predict_loss_weight"] == 0.0 and not vector.aerr.predict_next
     image = SAC("AERRPolicy", CountingImageEnv(), buffer_size=500, device="cpu", policy_kwargs=TINY_IMAGE).policy
     assert image.likelihood == "calibrated_dims" and image.loss_weights["lag_loss_weight"] == 1.0

@@ -95,10 +95,11 @@ VECTOR_DEFAULTS: dict[str, Any] = dict(
     obs_lags="lags",  # the same as lags
     conv_layers=None,  # no image part
     latent_bound=None,
-    # Measured on Pendulum-V (docs/results/pomdp, section 5): a reward head p(R_t | Z_t, A_t) asks the
-    # latent for the unobserved angle, and lifted the 20k-step score from 0.46 to 0.58 (3 seeds) without
-    # changing Pendulum-P. The one-step prediction of O_{t+1} did not add to it.
-    reward_loss_weight=1.0,
+    # Measured on Pendulum-V (docs/results/pomdp, sections 5 and 7): a reward head p(R_t | Z_t, A_t) asks
+    # the latent for the unobserved angle. At 20k steps (3 seeds each) it lifted the score from 0.46 to
+    # 0.58 at weight 1, to 0.82 at 10 and to 0.93 at 30 (10 and 30 are level within the evaluations'
+    # noise); Pendulum-P stayed at 0.98-0.99. The one-step prediction of O_{t+1} did not add to it.
+    reward_loss_weight=30.0,
     predict_loss_weight=0.0,
 )
 

@@ -4,7 +4,10 @@ fitted on random-action episodes (the true angle read from the env) to map mu_t 
 the wrapper feeds SAC (probe cos, probe sin, observed thdot). If SAC learns here and not on mu_t, the
 latent holds the angle well enough and what stops SAC is the form of the code.
 
-    python docs/results/pomdp/decoded_state.py MODEL.zip
+    python docs/results/pomdp/decoded_state.py MODEL.zip [--mask-steps K]
+
+``--mask-steps K``: the probe's angle is replaced by zeros and a flag for the first K steps of each
+episode, as masked_start.py hides the true angle, so that the two differ only in the angle after step K.
 """
 
 import sys
@@ -19,6 +22,7 @@ import envs  # noqa: F401  (registers the -P / -V ids)
 from sb3_aerr import SAC
 
 th.set_num_threads(1)
+MASK_STEPS = int(sys.argv[sys.argv.index("--mask-steps") + 1]) if "--mask-steps" in sys.argv else None
 policy = SAC.load(sys.argv[1], device="cpu").policy
 policy.set_training_mode(False)
 
@@ -47,7 +51,9 @@ for episode in range(40):
 x, y = th.as_tensor(np.array(xs), dtype=th.float32), th.as_tensor(np.array(ys), dtype=th.float32)
 mean, std = x.mean(0), x.std(0) + 1e-6
 th.manual_seed(0)
-probe = th.nn.Sequential(th.nn.Linear(x.shape[1], 128), th.nn.ReLU(), th.nn.Linear(128, 128), th.nn.ReLU(), th.nn.Linear(128, 2))
+probe = th.nn.Sequential(
+    th.nn.Linear(x.shape[1], 128), th.nn.ReLU(), th.nn.Linear(128, 128), th.nn.ReLU(), th.nn.Linear(128, 2)
+)
 optimizer = th.optim.Adam(probe.parameters(), lr=1e-3)
 half = len(x) // 2
 for _ in range(3000):
@@ -67,22 +73,28 @@ class DecodedState(gym.Wrapper):
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (3,), np.float32)
+        size = 3 if MASK_STEPS is None else 4  # (cos, sin, thdot) and, when masking, the flag "hidden"
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (size,), np.float32)
 
     def _decode(self, obs: np.ndarray) -> np.ndarray:
         self.mu = encode(obs, self.memory)
         with th.no_grad():
             angle = probe((th.as_tensor(self.mu) - mean) / std).numpy()[0]
-        return np.r_[angle, obs].astype(np.float32)
+        if MASK_STEPS is None:
+            return np.r_[angle, obs].astype(np.float32)
+        hidden = self.t < MASK_STEPS
+        return np.r_[angle * (not hidden), obs, float(hidden)].astype(np.float32)
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
         self.memory = policy.initial_memory(1)
+        self.t = 0
         return self._decode(obs), info
 
     def step(self, action):
         self.memory = policy.advance_memory(self.memory, self.mu, policy.scale_action(np.asarray(action)[None]))
         obs, reward, terminated, truncated, info = self.env.step(action)
+        self.t += 1
         return self._decode(obs), reward, terminated, truncated, info
 
 
