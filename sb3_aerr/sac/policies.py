@@ -98,7 +98,8 @@ VECTOR_DEFAULTS: dict[str, Any] = dict(
     # Measured on Pendulum-V (docs/results/pomdp, sections 5 and 7): a reward head p(R_t | Z_t, A_t) asks
     # the latent for the unobserved angle. At 20k steps (3 seeds each) it lifted the score from 0.46 to
     # 0.58 at weight 1, to 0.82 at 10 and to 0.93 at 30 (10 and 30 are level within the evaluations'
-    # noise); Pendulum-P stayed at 0.98-0.99. The one-step prediction of O_{t+1} did not add to it.
+    # noise). Pendulum-P learns later with it: 0.88 at 10k and 0.96 at 20k, against 0.99 and 0.99 at weight 1.
+    # The one-step prediction of O_{t+1} did not add to it.
     reward_loss_weight=30.0,
     predict_loss_weight=0.0,
 )
