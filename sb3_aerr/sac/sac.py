@@ -218,11 +218,14 @@ class SAC(SB3SAC):
             if policy.refresh_run > 0:
                 self._refresh_run(rows, env_indices, policy.refresh_run)
             data = self.replay_buffer.get_steps(rows, env_indices, env=self._vec_normalize_env)
-            # The past-frame recall targets of the first n samples only (the batch is a random draw).
-            n_recall = max(1, round(policy.recall_fraction * batch_size))
-            past_images = data.past_images
-            if past_images is not None:
-                past_images = aerr.preprocess_images({key: value[:n_recall] for key, value in past_images.items()})
+            # The past-frame recall targets of the first n samples only (the batch is a random draw);
+            # the buffer gives the frames, their lags and their mask together, or none of them.
+            past_images, recall_lags, past_images_known = None, None, None
+            if data.past_images is not None:
+                assert data.past_image_lags is not None and data.past_images_known is not None
+                recall = slice(0, max(1, round(policy.recall_fraction * batch_size)))
+                past_images = aerr.preprocess_images({key: value[recall] for key, value in data.past_images.items()})
+                recall_lags, past_images_known = data.past_image_lags[recall], data.past_images_known[recall]
 
             # 1. Representation: one time step of the recurrent CVAE. C_t is replay data, not graph.
             out = aerr(
@@ -231,7 +234,7 @@ class SAC(SB3SAC):
                 data.firsts,
                 data.context,
                 data.context_mask,
-                None if data.past_image_lags is None else data.past_image_lags[:n_recall],
+                recall_lags,
                 actions=data.actions,
             )
             next_parts = aerr.preprocess(data.next_observations)
@@ -254,7 +257,7 @@ class SAC(SB3SAC):
                 obs_lags=aerr.obs_lags,
                 recall_weight=weights["recall_loss_weight"],
                 past_images=past_images,
-                past_images_known=None if data.past_images_known is None else data.past_images_known[:n_recall],
+                past_images_known=past_images_known,
                 rewards=data.rewards,
                 reward_weight=weights["reward_loss_weight"],
                 next_observations=next_parts,
