@@ -420,6 +420,17 @@ class ZooExperimentManager(ExperimentManager):
         return hyperparams, saved
 
     def _preprocess_hyperparams(self, hyperparams: dict[str, Any]) -> Any:
+        # rl_zoo3 evals a string `replay_buffer_class` in its own namespace, where only its imports
+        # exist; a dotted path ("sb3_aerr.common.augment.RandomShiftReplayBuffer") is imported, as
+        # rl_zoo3 does for `policy`.
+        buffer_class = hyperparams.get("replay_buffer_class")
+        if isinstance(buffer_class, str) and "." in buffer_class:
+            try:
+                hyperparams["replay_buffer_class"] = rl_zoo3.utils.get_class_by_name(buffer_class)
+            except (ImportError, AttributeError) as error:
+                raise ConfigError(
+                    f"{self._where()}: replay_buffer_class {buffer_class!r} not found: {error}"
+                ) from error
         result = super()._preprocess_hyperparams(hyperparams)
         # rl_zoo3 2.9.2 gives a config's `env_kwargs` to the training env only (the eval env gets
         # them only when --env-kwargs is also passed): evaluate on the same env unless

@@ -20,6 +20,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import envs  # noqa: F401
 from sb3_aerr import SAC, zoo
+from sb3_aerr.common.augment import RandomShiftReplayBuffer
 from sb3_aerr.common.callbacks import DockingEvalCallback, DockingStatsCallback
 from sb3_aerr.sac.baseline import SharedCnnSACPolicy
 
@@ -33,6 +34,8 @@ ALGO_OF_FILE = {
     "sac_cpu.yml": "sac",
     "sac_shared.yml": "sac_shared",
     "sac_shared_cpu.yml": "sac_shared",
+    "sac_drq.yml": "sac_shared",
+    "sac_drq_cpu.yml": "sac_shared",
 }
 ENTRIES = [(name, env_id) for name in sorted(ALGO_OF_FILE) for env_id in yaml.safe_load((CONFIGS / name).read_text())]
 
@@ -81,6 +84,9 @@ def test_every_config_parses_and_builds(name: str, env_id: str, tmp_path: Path) 
             assert set(model.policy_kwargs["priors"]) == {"unconditional", "forward", "associative"}
         if algo == "sac_shared":
             assert isinstance(model.policy, SharedCnnSACPolicy)
+        if "drq" in name:
+            assert isinstance(model.replay_buffer, RandomShiftReplayBuffer)
+            assert model.replay_buffer.pad == eval(raw["replay_buffer_kwargs"])["pad"]
         size = raw.get("env_kwargs", {}).get("image_size", 84)
         if env_id == "RoombaDock-v0":
             channels = raw.get("frame_stack", 1)
@@ -234,6 +240,10 @@ def _bad_config(tmp_path: Path, **changes: Any) -> Path:
         ({"policy_kwargs": "dict(features_extractor_kwargs=dict(feature_dim=8))"}, "'feature_dim'"),
         ({"policy_kwargs": "dict(priors=('unconditional', 'bogus'))"}, "bogus"),
         ({"seed": 3}, "'seed' is set by rl_zoo3 (command line)"),
+        (
+            {"replay_buffer_class": "sb3_aerr.common.augment.NoSuchBuffer"},
+            "replay_buffer_class 'sb3_aerr.common.augment.NoSuchBuffer' not found",
+        ),
     ],
 )
 def test_bad_config_key_or_value_names_it(tmp_path: Path, changes: dict[str, Any], message: str) -> None:
@@ -413,6 +423,20 @@ def test_curves_train_resume_and_final_eval(tmp_path: Path, capsys: pytest.Captu
         curves.main([*common, "--final-eval", "-1"])
     with pytest.raises(SystemExit):
         curves.main([*common, "--final-eval", "1", "--plot"])
+
+
+def test_curves_drq_trains_on_shifted_stacked_frames(tmp_path: Path) -> None:
+    from sb3_aerr.bench import curves
+
+    common = ["--methods", "sac_drq", "--seeds", "0", "--eval-episodes", "1", "--out", str(tmp_path)]
+    curves.main([*common, "--steps", "300", "--eval-freq", "300", "--tag", "s", "--params", "learning_starts:100"])
+    path = curves.checkpoint_path(tmp_path, "sac_drq+s", 0)
+    model = curves.rl_zoo3.utils.ALGOS["sac_shared"].load(path)
+    assert isinstance(model.policy, SharedCnnSACPolicy)
+    assert model.observation_space.shape == (3, 36, 36)  # 3 frames of the CPU config's 36 px camera
+    assert model.num_timesteps > 100 and model._n_updates > 0  # it trained, on sampled (shifted) batches
+    model.load_replay_buffer(path.with_name("replay_buffer.pkl"))
+    assert isinstance(model.replay_buffer, RandomShiftReplayBuffer) and model.replay_buffer.pad == 2
 
 
 def test_curves_variant_trains_beside_its_method(tmp_path: Path) -> None:

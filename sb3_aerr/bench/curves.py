@@ -15,7 +15,9 @@ configurations ``python -m sb3_aerr.train`` uses:
 - ``aerr_sac``: ``sb3_aerr.SAC`` with ``AERRPolicy`` (``zoo_configs/aerr_sac[_cpu].yml``);
 - ``sac_shared``: SAC with one CNN shared by actor and critic, trained by the critic
   (``zoo_configs/sac_shared[_cpu].yml``);
-- ``sac_framestack``: stock SB3 ``SAC("CnnPolicy")`` on 4 stacked frames (``zoo_configs/sac[_cpu].yml``).
+- ``sac_framestack``: stock SB3 ``SAC("CnnPolicy")`` on 4 stacked frames (``zoo_configs/sac[_cpu].yml``);
+- ``sac_drq``: DrQ-style pixel SAC, the shared CNN on 3 stacked frames, each sampled image randomly
+  shifted (:class:`~sb3_aerr.common.augment.RandomShiftReplayBuffer`; ``zoo_configs/sac_drq[_cpu].yml``).
 
 All runs advance in turns, ``--eval-freq`` steps at a time, so that at any moment they have
 similar step counts. After each turn a run is evaluated (``--eval-episodes`` deterministic
@@ -77,11 +79,13 @@ METHODS = {
     "aerr_sac": ("aerr_sac", "aerr_sac"),
     "sac_shared": ("sac_shared", "sac_shared"),
     "sac_framestack": ("sac", "sac"),
+    "sac_drq": ("sac_shared", "sac_drq"),
 }
 LABELS = {
     "aerr_sac": "AERR-SAC",
     "sac_shared": "SAC, shared CNN (critic-trained)",
     "sac_framestack": "SAC CnnPolicy, 4 frames",
+    "sac_drq": "SAC, DrQ-style (random shift, 3 frames)",
 }
 FIELDS = [
     "method",
