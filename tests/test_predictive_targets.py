@@ -63,6 +63,21 @@ def test_the_heads_exist_only_when_asked_and_compute_their_means():
     assert model(**data).rewards is None  # without A_t the heads do not run
 
 
+def test_the_reward_head_can_read_the_observation():
+    data = batch()
+    actions = th.rand(8, 1) * 2 - 1
+    model = small_model(reward_head=True, reward_uses_obs=True)
+    out = model(**data, actions=actions)
+    assert out.rewards is not None
+    # p(R_t | Z_t, O_t, A_t): the trunk features of O_t (here the flat observation) beside Z_t and A_t
+    th.testing.assert_close(out.features, data["observations"])
+    th.testing.assert_close(out.rewards, model.reward_head(th.cat([out.latents, out.features, actions], dim=1)))
+    # The observation reaches the reward even where the latent does not change.
+    shifted = dict(data, observations=data["observations"] + 1.0)
+    inputs = [out.latents, model(**shifted, actions=actions).features, actions]
+    assert not th.allclose(model.reward_head(th.cat(inputs, dim=1)), out.rewards)
+
+
 @pytest.mark.parametrize("likelihood", ["unit", "calibrated_dims"])
 def test_loss_terms_are_the_likelihoods_of_the_targets_and_weighted_into_the_total(likelihood):
     data = batch()
@@ -114,6 +129,8 @@ def test_bad_settings_are_refused():
         SAC("AERRPolicy", gym.make("Pendulum-v1"), policy_kwargs=dict(reward_loss_weight=-1.0), device="cpu")
     with pytest.raises(ValueError, match="predict_loss_weight"):
         SAC("AERRPolicy", gym.make("Pendulum-v1"), policy_kwargs=dict(predict_loss_weight=float("nan")), device="cpu")
+    with pytest.raises(ValueError, match="reward_uses_obs must be True or False"):
+        SAC("AERRPolicy", gym.make("Pendulum-v1"), policy_kwargs=dict(reward_uses_obs="yes"), device="cpu")
     with pytest.raises(ValueError, match="forward"):
         SAC(
             "AERRPolicy",

@@ -483,6 +483,8 @@ class AERRModel(nn.Module):
         natively). In eval mode (acting, the memory tools) they run in float32, which is faster for
         one observation at a time
     :param reward_head: model ``p(R_t | Z_t, A_t)`` (see ``AERRPolicy(reward_loss_weight=...)``)
+    :param reward_uses_obs: the reward head models ``p(R_t | Z_t, O_t, A_t)`` instead, reading the trunk
+        features of ``O_t`` too (see ``AERRPolicy``)
     :param predict_next: decode the forward prior's mean of ``Z_{t+1}`` given ``(Z_t, A_t)`` into
         ``O_{t+1}`` (vector parts; see ``AERRPolicy(predict_loss_weight=...)``); needs the forward prior
         with the action
@@ -510,6 +512,7 @@ class AERRModel(nn.Module):
         conv_layers: ConvLayers = CONV_LAYERS,
         reward_head: bool = False,
         predict_next: bool = False,
+        reward_uses_obs: bool = False,
     ) -> None:
         super().__init__()
         lags, priors = validate_aerr_config(latent_dim, lags, priors)
@@ -587,11 +590,12 @@ class AERRModel(nn.Module):
             if linear_skip
             else {}
         )
-        # p(R_t | Z_t, A_t), a Gaussian: the reward of the step, which depends on the state the latent must hold
+        # p(R_t | Z_t, A_t), or p(R_t | Z_t, O_t, A_t), a Gaussian: the reward of the step, which depends
+        # on the state the latent must hold (with O_t given, on the part of it that O_t does not show)
+        self.reward_uses_obs = reward_uses_obs
+        reward_in = latent_dim + self.action_dim + (features_dim if reward_uses_obs else 0)
         self.reward_head = (
-            nn.Sequential(*create_mlp(latent_dim + self.action_dim, 1, list(decoder_net_arch), activation_fn))
-            if reward_head
-            else None
+            nn.Sequential(*create_mlp(reward_in, 1, list(decoder_net_arch), activation_fn)) if reward_head else None
         )
         if predict_next and len(self.image_keys) == len(self.observation_heads):
             raise ValueError("predict_next predicts the vector parts of O_{t+1}, and this observation space has none")
@@ -750,7 +754,8 @@ class AERRModel(nn.Module):
             recalled_images = self.decode_images(lag_latents)
         rewards, predicted = None, None
         if actions is not None and self.reward_head is not None:
-            rewards = self.reward_head(th.cat([latents, actions], dim=1))  # [B, 1]
+            reward_inputs = [latents, features, actions] if self.reward_uses_obs else [latents, actions]
+            rewards = self.reward_head(th.cat(reward_inputs, dim=1))  # [B, 1]
         if actions is not None and self.predict_next:
             ones = th.ones_like(latents[:, :1])
             next_latents = self.forward_prior(latents, ones, actions).mean  # Z_{t+1} ~ p(. | Z_t, A_t) [B, D]

@@ -97,6 +97,6 @@ class AERRForward(NamedTuple):
     # mean of O_{t-k} for image parts, decoded from the lag head's Z_{t-k}, k drawn per sample [B, C, H, W]
     recalled_images: dict[str, th.Tensor] | None = None
     # with the actions A_t given (AERRModel.forward(actions=...)) and the heads enabled:
-    rewards: th.Tensor | None = None  # mean of p(R_t | Z_t, A_t) [B, 1]
+    rewards: th.Tensor | None = None  # mean of p(R_t | Z_t, A_t), or of p(R_t | Z_t, O_t, A_t) [B, 1]
     # means of p(O_{t+1} | Z_{t+1}) for the vector parts, Z_{t+1} the forward prior's mean given (Z_t, A_t)
     predicted_observations: dict[str, th.Tensor] | None = None

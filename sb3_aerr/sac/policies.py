@@ -282,6 +282,9 @@ class AERRPolicy(SACPolicy):
         decoded as a recall target (image parts with ``obs_lags``); the term is the mean over those
         samples, so its expected gradient is the same and only its variance grows. The extra decoder
         pass then costs that fraction of a full one
+    :param reward_uses_obs: The reward head (``reward_loss_weight > 0``) models ``p(R_t | Z_t, O_t, A_t)``,
+        reading the trunk features of ``O_t`` beside the latent, so that the term asks the latent only for
+        the part of the state the reward depends on that ``O_t`` does not show. Not in the paper
     """
 
     def __init__(
@@ -331,6 +334,7 @@ class AERRPolicy(SACPolicy):
         predict_loss_weight: float | None = None,
         refresh_run: int = 0,
         recall_fraction: float = 1.0,
+        reward_uses_obs: bool = False,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"AERRPolicy needs a continuous Box action space, got {action_space}")
@@ -387,6 +391,8 @@ class AERRPolicy(SACPolicy):
         ):
             raise ValueError(f"recall_fraction must be a number in (0, 1], got {recall_fraction!r}")
         self.recall_fraction = float(recall_fraction)
+        if not isinstance(reward_uses_obs, bool):
+            raise ValueError(f"reward_uses_obs must be True or False, got {reward_uses_obs!r}")
         if features_extractor_class is None:
             if is_image_space(observation_space, check_channels=False, normalized_image=not normalize_images):
                 features_extractor_class = AERRCnnExtractor
@@ -466,6 +472,7 @@ class AERRPolicy(SACPolicy):
             conv_layers=[list(layer) for layer in conv_layers],
             refresh_run=self.refresh_run,
             recall_fraction=self.recall_fraction,
+            reward_uses_obs=reward_uses_obs,
         )
         self.obs_lags = obs_lags
         self.latent_dim = latent_dim
@@ -493,6 +500,7 @@ class AERRPolicy(SACPolicy):
             conv_layers=conv_layers,
             reward_head=self.loss_weights["reward_loss_weight"] > 0,
             predict_next=self.loss_weights["predict_loss_weight"] > 0,
+            reward_uses_obs=reward_uses_obs,
         )
         lr = aerr_learning_rate if aerr_learning_rate is not None else lr_schedule(1)
         self.aerr_optimizer = self.optimizer_class(self.aerr.parameters(), lr=lr, **self.optimizer_kwargs)  # type: ignore[call-arg]
