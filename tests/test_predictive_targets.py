@@ -78,6 +78,41 @@ def test_the_reward_head_can_read_the_observation():
     assert not th.allclose(model.reward_head(th.cat(inputs, dim=1)), out.rewards)
 
 
+def test_the_reward_variance_floor_stops_paying_for_precision():
+    data = batch()
+    actions = th.rand(8, 1)
+    model = small_model(reward_head=True)
+    with th.no_grad():
+        model.reward_head[-1].weight.mul_(1000.0)  # predictions of a wide spread
+    out = model(**data, actions=actions)
+    assert out.rewards is not None
+    common = dict(
+        prev_actions=data["prev_actions"],
+        firsts=data["firsts"],
+        context=data["context"],
+        context_known=data["context_mask"],
+        lags=(1, 2),
+        betas={"unconditional": 0.01},
+        likelihood="calibrated_dims",
+    )
+    # Rewards the head nearly predicts: an error of 0.01 on each
+    rewards = out.rewards.detach() + th.where(th.arange(8) % 2 == 0, 0.01, -0.01).view(8, 1)
+    error = (out.rewards - rewards).pow(2)  # [8, 1], 1e-4 each
+    floor = 0.5 * rewards.var(correction=0)
+    assert floor > 100 * error.mean()  # the rewards spread far wider than the error
+    plain = aerr_loss(out, **common, rewards=rewards)["recon_reward"]
+    th.testing.assert_close(plain, gaussian_nll(error, "calibrated_dims").mean())
+    floored = aerr_loss(out, **common, rewards=rewards, reward_variance_floor=0.5)["recon_reward"]
+    th.testing.assert_close(floored, (0.5 * (error / floor + floor.log())).mean())  # the floor's variance
+    # Below the floor the gradient is the unit one divided by the floor, not by the (tiny) error.
+    grad_plain = th.autograd.grad(plain, out.rewards, retain_graph=True)[0]
+    grad_floored = th.autograd.grad(floored, out.rewards, retain_graph=True)[0]
+    assert grad_floored.abs().max() < grad_plain.abs().max() / 100
+    # A floor under the error changes nothing.
+    tiny = aerr_loss(out, **common, rewards=rewards, reward_variance_floor=1e-9)["recon_reward"]
+    th.testing.assert_close(tiny, plain)
+
+
 @pytest.mark.parametrize("likelihood", ["unit", "calibrated_dims"])
 def test_loss_terms_are_the_likelihoods_of_the_targets_and_weighted_into_the_total(likelihood):
     data = batch()
@@ -131,6 +166,12 @@ def test_bad_settings_are_refused():
         SAC("AERRPolicy", gym.make("Pendulum-v1"), policy_kwargs=dict(predict_loss_weight=float("nan")), device="cpu")
     with pytest.raises(ValueError, match="reward_uses_obs must be True or False"):
         SAC("AERRPolicy", gym.make("Pendulum-v1"), policy_kwargs=dict(reward_uses_obs="yes"), device="cpu")
+    for steps in (-1, 2.5, True):
+        with pytest.raises(ValueError, match="reward_warmup_steps must be an integer >= 0"):
+            SAC("AERRPolicy", gym.make("Pendulum-v1"), policy_kwargs=dict(reward_warmup_steps=steps), device="cpu")
+    for floor in (-0.1, 1.0, float("nan"), True):
+        with pytest.raises(ValueError, match="reward_variance_floor must be a number in"):
+            SAC("AERRPolicy", gym.make("Pendulum-v1"), policy_kwargs=dict(reward_variance_floor=floor), device="cpu")
     with pytest.raises(ValueError, match="forward"):
         SAC(
             "AERRPolicy",
@@ -151,6 +192,28 @@ def test_bad_settings_are_refused():
             ),
             device="cpu",
         )
+
+
+def test_the_reward_weight_warms_up_over_env_steps(monkeypatch):
+    policy_kwargs = dict(SMALL, reward_loss_weight=8.0, reward_warmup_steps=400)
+    model = SAC("AERRPolicy", gym.make("Pendulum-v1"), learning_starts=100, batch_size=16, policy_kwargs=policy_kwargs)
+    policy = model.policy
+    assert [policy.reward_warmup(t) for t in (0, 100, 200, 400, 10_000)] == [0.0, 0.25, 0.5, 1.0, 1.0]
+    seen = []
+    real_loss = aerr_loss
+
+    def recording_loss(*args, **kwargs):
+        seen.append((model.num_timesteps, kwargs["reward_weight"]))
+        return real_loss(*args, **kwargs)
+
+    monkeypatch.setattr("sb3_aerr.sac.sac.aerr_loss", recording_loss)
+    model.learn(600)
+    assert seen and all(weight == pytest.approx(8.0 * min(1.0, t / 400)) for t, weight in seen)
+    assert seen[0][1] < 4.0 and seen[-1][1] == 8.0
+    assert model.logger.name_to_value["aerr/reward_weight"] == 8.0
+    # Without a warm-up the weight is the full one from the start.
+    plain = SAC("AERRPolicy", gym.make("Pendulum-v1"), policy_kwargs=dict(SMALL, reward_loss_weight=8.0))
+    assert plain.policy.reward_warmup(0) == 1.0
 
 
 def test_sac_learns_the_reward_and_the_next_observation_and_logs_them():

@@ -60,7 +60,12 @@ Likelihood = Literal["unit", "calibrated", "calibrated_dims"]
 MIN_CALIBRATED_VARIANCE = 1e-4
 
 
-def gaussian_nll(squared_error: th.Tensor, likelihood: Likelihood, known: th.Tensor | None = None) -> th.Tensor:
+def gaussian_nll(
+    squared_error: th.Tensor,
+    likelihood: Likelihood,
+    known: th.Tensor | None = None,
+    min_variance: float | th.Tensor = MIN_CALIBRATED_VARIANCE,
+) -> th.Tensor:
     """
     Gaussian negative log-likelihood of a part, per sample, up to ``0.5 * log(2 pi)`` a dimension.
 
@@ -78,14 +83,22 @@ def gaussian_nll(squared_error: th.Tensor, likelihood: Likelihood, known: th.Ten
     :param likelihood: ``"unit"``, ``"calibrated"`` or ``"calibrated_dims"``
     :param known: ``[B]`` 1 where the sample's target is known (the others count 0 and are left
         out of the variance)
+    :param min_variance: floor of a calibrated variance (a scalar; at least ``MIN_CALIBRATED_VARIANCE``
+        applies): the error below which the loss stops paying for precision
     :return: ``[B]``
     """
     batch = squared_error.shape[0]
     weights = th.ones(batch, 1, device=squared_error.device) if known is None else known.view(batch, 1)
-    return lag_nll(squared_error.reshape(batch, 1, -1), likelihood, weights.to(squared_error.dtype))[:, 0]
+    errors = squared_error.reshape(batch, 1, -1)
+    return lag_nll(errors, likelihood, weights.to(squared_error.dtype), min_variance)[:, 0]
 
 
-def lag_nll(squared_error: th.Tensor, likelihood: Likelihood, known: th.Tensor) -> th.Tensor:
+def lag_nll(
+    squared_error: th.Tensor,
+    likelihood: Likelihood,
+    known: th.Tensor,
+    min_variance: float | th.Tensor = MIN_CALIBRATED_VARIANCE,
+) -> th.Tensor:
     """
     :func:`gaussian_nll` of several parts at once, each lag's latent a part of its own (the one
     implementation: :func:`gaussian_nll` is the case of one part).
@@ -93,6 +106,7 @@ def lag_nll(squared_error: th.Tensor, likelihood: Likelihood, known: th.Tensor) 
     :param squared_error: ``[B, L, D]``
     :param likelihood: as in :func:`gaussian_nll`
     :param known: ``[B, L]``, 1 where the lag's target is known
+    :param min_variance: as in :func:`gaussian_nll`
     :return: ``[B, L]``, 0 where the target is unknown
     """
     if likelihood == "unit":
@@ -107,7 +121,10 @@ def lag_nll(squared_error: th.Tensor, likelihood: Likelihood, known: th.Tensor) 
             variance = (weighted.sum((0, 2)) / (n_known * dims)).unsqueeze(-1)
         else:  # one per lag and dimension [L, D]
             variance = weighted.sum(0) / n_known.unsqueeze(-1)
-        variance = variance.clamp_min(MIN_CALIBRATED_VARIANCE).expand(-1, dims)  # [L, D]
+        floor = th.as_tensor(min_variance, dtype=variance.dtype, device=variance.device).clamp_min(
+            MIN_CALIBRATED_VARIANCE
+        )
+        variance = th.maximum(variance, floor).expand(-1, dims)  # [L, D]
     nll = 0.5 * ((squared_error / variance).sum(-1) + variance.log().sum(-1))  # [B, L]
     return nll * known
 
@@ -145,6 +162,7 @@ def aerr_loss(
     past_images_known: th.Tensor | None = None,
     rewards: th.Tensor | None = None,
     reward_weight: float = 1.0,
+    reward_variance_floor: float = 0.0,
     next_observations: Mapping[str, th.Tensor] | None = None,
     predict_weight: float = 1.0,
 ) -> dict[str, th.Tensor]:
@@ -184,6 +202,9 @@ def aerr_loss(
     :param past_images_known: 1 where a past frame was drawn ``[n]``
     :param rewards: ``R_t`` ``[B, 1]``, the target of ``forward.rewards`` (the reward head)
     :param reward_weight: weight of the reward term
+    :param reward_variance_floor: with a calibrated likelihood, the reward's calibrated variance is at
+        least this fraction of the variance of the batch's rewards: the term stops paying for precision
+        once the head explains ``1 - reward_variance_floor`` of it (0: the plain calibrated variance)
     :param next_observations: the preprocessed ``O_{t+1}`` by part, the targets of
         ``forward.predicted_observations`` (the one-step prediction)
     :param predict_weight: weight of the one-step prediction term
@@ -249,7 +270,8 @@ def aerr_loss(
         if rewards is None:
             raise ValueError("the model predicted the rewards (reward head), but no rewards were given")
         reward_error = (forward.rewards - rewards.view(batch, 1)).pow(2)  # [B, 1]
-        terms["recon_reward"] = gaussian_nll(reward_error, likelihood).mean()
+        floor = reward_variance_floor * rewards.detach().float().var(correction=0) if reward_variance_floor > 0 else 0.0
+        terms["recon_reward"] = gaussian_nll(reward_error, likelihood, min_variance=floor).mean()
     predict_error = None
     if forward.predicted_observations is not None:
         if next_observations is None:

@@ -266,7 +266,7 @@ class AERRPolicy(SACPolicy):
     :param reward_loss_weight: Weight of a reward term: a head models ``p(R_t | Z_t, A_t)`` (as the world
         models PlaNet and Dreamer do), so that the latent pays for the part of the state the reward
         depends on, which reconstructing observations never asks for when it is unobserved. 0: no
-        head. Not in the paper. ``None``: by space (:func:`space_defaults`: 1 for vectors, 0 for images)
+        head. Not in the paper. ``None``: by space (:func:`space_defaults`: 30 for vectors, 0 for images)
     :param predict_loss_weight: Weight of a one-step prediction term: the forward prior's mean of
         ``Z_{t+1}`` given ``(Z_t, A_t)`` is decoded into the vector parts of ``O_{t+1}`` (replay data), so
         that the latent pays for what the dynamics need and the world model of imagination is trained
@@ -282,6 +282,15 @@ class AERRPolicy(SACPolicy):
         decoded as a recall target (image parts with ``obs_lags``); the term is the mean over those
         samples, so its expected gradient is the same and only its variance grows. The extra decoder
         pass then costs that fraction of a full one
+    :param reward_variance_floor: With a calibrated likelihood, the reward term's variance is floored at
+        this fraction of the batch's reward variance, so that the term stops paying for precision once
+        the head explains ``1 - reward_variance_floor`` of the reward's variance; a heavy reward term then
+        gives way to the others on a task whose reward the latent already predicts. 0: no floor. Not in
+        the paper
+    :param reward_warmup_steps: The reward term's weight rises linearly from 0 to ``reward_loss_weight``
+        over the first ``reward_warmup_steps`` env steps (the model's ``num_timesteps``), so that the
+        latent first organises around the observations and their recall. 0: the full weight from the
+        start. Not in the paper
     :param reward_uses_obs: The reward head (``reward_loss_weight > 0``) models ``p(R_t | Z_t, O_t, A_t)``,
         reading the trunk features of ``O_t`` beside the latent, so that the term asks the latent only for
         the part of the state the reward depends on that ``O_t`` does not show. Not in the paper
@@ -335,6 +344,8 @@ class AERRPolicy(SACPolicy):
         refresh_run: int = 0,
         recall_fraction: float = 1.0,
         reward_uses_obs: bool = False,
+        reward_variance_floor: float = 0.0,
+        reward_warmup_steps: int = 0,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"AERRPolicy needs a continuous Box action space, got {action_space}")
@@ -393,6 +404,20 @@ class AERRPolicy(SACPolicy):
         self.recall_fraction = float(recall_fraction)
         if not isinstance(reward_uses_obs, bool):
             raise ValueError(f"reward_uses_obs must be True or False, got {reward_uses_obs!r}")
+        if (
+            isinstance(reward_variance_floor, bool)
+            or not isinstance(reward_variance_floor, (int, float, np.integer, np.floating))
+            or not 0 <= reward_variance_floor < 1
+        ):
+            raise ValueError(f"reward_variance_floor must be a number in [0, 1), got {reward_variance_floor!r}")
+        self.reward_variance_floor = float(reward_variance_floor)
+        if (
+            isinstance(reward_warmup_steps, bool)
+            or not isinstance(reward_warmup_steps, (int, np.integer))
+            or reward_warmup_steps < 0
+        ):
+            raise ValueError(f"reward_warmup_steps must be an integer >= 0, got {reward_warmup_steps!r}")
+        self.reward_warmup_steps = int(reward_warmup_steps)
         if features_extractor_class is None:
             if is_image_space(observation_space, check_channels=False, normalized_image=not normalize_images):
                 features_extractor_class = AERRCnnExtractor
@@ -473,6 +498,8 @@ class AERRPolicy(SACPolicy):
             refresh_run=self.refresh_run,
             recall_fraction=self.recall_fraction,
             reward_uses_obs=reward_uses_obs,
+            reward_variance_floor=self.reward_variance_floor,
+            reward_warmup_steps=self.reward_warmup_steps,
         )
         self.obs_lags = obs_lags
         self.latent_dim = latent_dim
@@ -515,6 +542,12 @@ class AERRPolicy(SACPolicy):
         )
         data.pop("share_features_extractor", None)
         return data
+
+    def reward_warmup(self, num_timesteps: int) -> float:
+        """The factor, in [0, 1], of ``reward_loss_weight`` after ``num_timesteps`` env steps."""
+        if self.reward_warmup_steps == 0:
+            return 1.0
+        return min(1.0, max(0, num_timesteps) / self.reward_warmup_steps)
 
     def set_training_mode(self, mode: bool) -> None:
         if all(module.training == mode for module in (self, self.actor, self.critic, self.aerr)):

@@ -211,6 +211,7 @@ class SAC(SB3SAC):
             optimizers.append(policy.aerr_optimizer)
         self._update_learning_rate(optimizers)
         weights = policy.loss_weights
+        reward_weight = weights["reward_loss_weight"] * policy.reward_warmup(self.num_timesteps)
         logs: dict[str, list[th.Tensor]] = defaultdict(list)
 
         for gradient_step in range(gradient_steps):
@@ -259,7 +260,8 @@ class SAC(SB3SAC):
                 past_images=past_images,
                 past_images_known=past_images_known,
                 rewards=data.rewards,
-                reward_weight=weights["reward_loss_weight"],
+                reward_weight=reward_weight,
+                reward_variance_floor=policy.reward_variance_floor,
                 next_observations=next_parts,
                 predict_weight=weights["predict_loss_weight"],
             )
@@ -335,6 +337,8 @@ class SAC(SB3SAC):
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("aerr/buffer_latent_age", self.replay_buffer.mean_latent_age())
+        if policy.reward_warmup_steps > 0:
+            self.logger.record("aerr/reward_weight", reward_weight)
         names = list(logs)
         means = th.stack([th.stack(logs[name]).float().mean() for name in names]).tolist()  # one sync
         for name, value in zip(names, means, strict=True):
