@@ -45,6 +45,19 @@ def batch(size: int = 8) -> dict[str, th.Tensor]:
     )
 
 
+def loss_inputs(data: dict[str, th.Tensor], likelihood: str) -> dict:
+    """The arguments of aerr_loss besides the model's output, for a batch()."""
+    return dict(
+        prev_actions=data["prev_actions"],
+        firsts=data["firsts"],
+        context=data["context"],
+        context_known=data["context_mask"],
+        lags=(1, 2),
+        betas={"unconditional": 0.01},
+        likelihood=likelihood,
+    )
+
+
 def test_the_heads_exist_only_when_asked_and_compute_their_means():
     data = batch()
     actions = th.rand(8, 1) * 2 - 1
@@ -86,15 +99,7 @@ def test_the_reward_variance_floor_stops_paying_for_precision():
         model.reward_head[-1].weight.mul_(1000.0)  # predictions of a wide spread
     out = model(**data, actions=actions)
     assert out.rewards is not None
-    common = dict(
-        prev_actions=data["prev_actions"],
-        firsts=data["firsts"],
-        context=data["context"],
-        context_known=data["context_mask"],
-        lags=(1, 2),
-        betas={"unconditional": 0.01},
-        likelihood="calibrated_dims",
-    )
+    common = loss_inputs(data, "calibrated_dims")
     # Rewards the head nearly predicts: an error of 0.01 on each
     rewards = out.rewards.detach() + th.where(th.arange(8) % 2 == 0, 0.01, -0.01).view(8, 1)
     error = (out.rewards - rewards).pow(2)  # [8, 1], 1e-4 each
@@ -119,15 +124,7 @@ def test_loss_terms_are_the_likelihoods_of_the_targets_and_weighted_into_the_tot
     actions, rewards, next_obs = th.rand(8, 1), th.randn(8, 1), th.randn(8, 2)
     model = small_model(reward_head=True, predict_next=True)
     out = model(**data, actions=actions)
-    common = dict(
-        prev_actions=data["prev_actions"],
-        firsts=data["firsts"],
-        context=data["context"],
-        context_known=data["context_mask"],
-        lags=(1, 2),
-        betas={"unconditional": 0.01},
-        likelihood=likelihood,
-    )
+    common = loss_inputs(data, likelihood)
     terms = aerr_loss(out, **common, rewards=rewards, next_observations={"obs": next_obs})
     assert out.rewards is not None and out.predicted_observations is not None
     expected_reward = gaussian_nll((out.rewards - rewards).pow(2), likelihood).mean()
