@@ -192,10 +192,10 @@ def test_bad_settings_are_refused():
 
 
 def test_the_reward_weight_warms_up_over_env_steps(monkeypatch):
-    policy_kwargs = dict(SMALL, reward_loss_weight=8.0, reward_warmup_steps=400)
-    model = SAC("AERRPolicy", gym.make("Pendulum-v1"), learning_starts=100, batch_size=16, policy_kwargs=policy_kwargs)
+    policy_kwargs = dict(SMALL, reward_loss_weight=8.0, reward_warmup_steps=200)
+    model = SAC("AERRPolicy", gym.make("Pendulum-v1"), learning_starts=50, batch_size=16, policy_kwargs=policy_kwargs)
     policy = model.policy
-    assert [policy.reward_warmup(t) for t in (0, 100, 200, 400, 10_000)] == [0.0, 0.25, 0.5, 1.0, 1.0]
+    assert [policy.reward_warmup(t) for t in (0, 50, 100, 200, 10_000)] == [0.0, 0.25, 0.5, 1.0, 1.0]
     seen = []
     real_loss = aerr_loss
 
@@ -204,8 +204,8 @@ def test_the_reward_weight_warms_up_over_env_steps(monkeypatch):
         return real_loss(*args, **kwargs)
 
     monkeypatch.setattr("sb3_aerr.sac.sac.aerr_loss", recording_loss)
-    model.learn(600)
-    assert seen and all(weight == pytest.approx(8.0 * min(1.0, t / 400)) for t, weight in seen)
+    model.learn(300)
+    assert seen and all(weight == pytest.approx(8.0 * min(1.0, t / 200)) for t, weight in seen)
     assert seen[0][1] < 4.0 and seen[-1][1] == 8.0
     assert model.logger.name_to_value["aerr/reward_weight"] == 8.0
     # Without a warm-up the weight is the full one from the start.
