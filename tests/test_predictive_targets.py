@@ -209,8 +209,8 @@ def test_the_reward_weight_warms_up_over_env_steps(monkeypatch):
     assert seen[0][1] < 4.0 and seen[-1][1] == 8.0
     assert model.logger.name_to_value["aerr/reward_weight"] == 8.0
     # Without a warm-up the weight is the full one from the start.
-    plain = SAC("AERRPolicy", gym.make("Pendulum-v1"), policy_kwargs=dict(SMALL, reward_loss_weight=8.0))
-    assert plain.policy.reward_warmup(0) == 1.0
+    kwargs = dict(SMALL, reward_loss_weight=8.0, reward_warmup_steps=0)
+    assert SAC("AERRPolicy", gym.make("Pendulum-v1"), policy_kwargs=kwargs).policy.reward_warmup(0) == 1.0
 
 
 def test_sac_learns_the_reward_and_the_next_observation_and_logs_them():
@@ -260,3 +260,22 @@ def test_files_saved_before_the_predictive_targets_load_without_them(tmp_path, m
         assert th.equal(a, b)
     loaded.save(tmp_path / "again.zip")  # saved again, it records the two weights
     assert SAC.load(tmp_path / "again.zip", device="cpu").policy_kwargs["reward_loss_weight"] == 0.0
+
+
+def test_files_saved_before_the_reward_warmup_load_without_it(tmp_path):
+    from stable_baselines3.common.save_util import load_from_zip_file, save_to_zip_file
+
+    new = SAC("AERRPolicy", gym.make("Pendulum-v1"), buffer_size=200, device="cpu", policy_kwargs=dict(SMALL))
+    assert new.policy_kwargs["reward_warmup_steps"] == 10_000 and new.aerr_save_format == 3
+    # A format-2 file: the full reward weight from the first step, no warm-up key in its policy_kwargs.
+    old = SAC("AERRPolicy", gym.make("Pendulum-v1"), buffer_size=200, device="cpu", policy_kwargs=dict(SMALL))
+    old.save(tmp_path / "old.zip")
+    data, params, variables = load_from_zip_file(tmp_path / "old.zip")
+    assert data is not None
+    data["aerr_save_format"] = 2
+    data["policy_kwargs"].pop("reward_warmup_steps")
+    save_to_zip_file(tmp_path / "format2.zip", data=data, params=params, pytorch_variables=variables)
+    loaded = SAC.load(tmp_path / "format2.zip", device="cpu")
+    assert loaded.policy.reward_warmup_steps == 0 and loaded.policy.reward_warmup(0) == 1.0
+    loaded.save(tmp_path / "again.zip")  # saved again, it records the warm-up it was built with
+    assert SAC.load(tmp_path / "again.zip", device="cpu").policy_kwargs["reward_warmup_steps"] == 0

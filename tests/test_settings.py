@@ -61,12 +61,14 @@ def test_objective_defaults_by_space():
     assert vector.likelihood == "calibrated_dims" and vector.loss_weights["lag_loss_weight"] == 0.05
     assert vector.obs_lags == vector.lags == (1, 2, 4, 8) and vector.aerr.latent_bound is None
     assert vector.loss_weights["reward_loss_weight"] == 30.0 and vector.aerr.reward_head is not None
+    assert vector.reward_warmup_steps == 10_000 and vector.reward_warmup(5_000) == 0.5
     assert vector.loss_weights["predict_loss_weight"] == 0.0 and not vector.aerr.predict_next
     image = SAC("AERRPolicy", CountingImageEnv(), buffer_size=500, device="cpu", policy_kwargs=TINY_IMAGE).policy
     assert image.likelihood == "calibrated_dims" and image.loss_weights["lag_loss_weight"] == 1.0
     assert image.obs_lags == image.lags and image.aerr.recall_image_keys == ("obs",)
     assert image.aerr.latent_bound == 3.0
     assert image.aerr.reward_head is None and not image.aerr.predict_next
+    assert image.reward_warmup_steps == 0
     convs = [m for m in image.aerr.trunk.cnn if isinstance(m, th.nn.Conv2d)]
     assert [(c.kernel_size[0], c.stride[0], c.padding[0]) for c in convs] == [(4, 2, 1)] * 4
     # "lags" follows custom lags; an explicit setting wins over the default

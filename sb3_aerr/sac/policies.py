@@ -68,6 +68,7 @@ IMAGE_DEFAULTS: dict[str, Any] = dict(
     latent_bound=3.0,
     reward_loss_weight=0.0,
     predict_loss_weight=0.0,
+    reward_warmup_steps=0,
 )
 # What image models were built with before 2026-12-15 (the paper's objective and the NatureCNN-like
 # trunk): a checkpoint saved then, without these keys in its policy_kwargs, loads with them.
@@ -81,6 +82,7 @@ LEGACY_IMAGE_DEFAULTS: dict[str, Any] = {
 }
 # Settings added later, and what a file saved before them (AERR save format < 2) was built with.
 PRE_FORMAT2_DEFAULTS: dict[str, Any] = {"reward_loss_weight": 0.0, "predict_loss_weight": 0.0}
+PRE_FORMAT3_DEFAULTS: dict[str, Any] = {"reward_warmup_steps": 0}
 VECTOR_DEFAULTS: dict[str, Any] = dict(
     latent_dim=32,
     lags=(1, 2, 4, 8),
@@ -101,6 +103,11 @@ VECTOR_DEFAULTS: dict[str, Any] = dict(
     # noise). Pendulum-P learns later with it: 0.88 at 10k and 0.96 at 20k, against 0.99 and 0.99 at weight 1.
     # The one-step prediction of O_{t+1} did not add to it.
     reward_loss_weight=30.0,
+    # Measured on both Pendulum tasks (docs/results/pomdp, section 8, 3 seeds): at full weight from the
+    # first step the reward term slowed Pendulum-P's start (0.88 at 10k against 0.99 at weight 1);
+    # ramped in linearly over the first 10k env steps, Pendulum-P learns as early as at weight 1 and
+    # Pendulum-V earlier than at either weight.
+    reward_warmup_steps=10_000,
     predict_loss_weight=0.0,
 )
 
@@ -290,7 +297,7 @@ class AERRPolicy(SACPolicy):
     :param reward_warmup_steps: The reward term's weight rises linearly from 0 to ``reward_loss_weight``
         over the first ``reward_warmup_steps`` env steps (the model's ``num_timesteps``), so that the
         latent first organises around the observations and their recall. 0: the full weight from the
-        start. Not in the paper
+        start. ``None``: by space (:func:`space_defaults`: 10000 for vectors, 0 for images). Not in the paper
     :param reward_uses_obs: The reward head (``reward_loss_weight > 0``) models ``p(R_t | Z_t, O_t, A_t)``,
         reading the trunk features of ``O_t`` beside the latent, so that the term asks the latent only for
         the part of the state the reward depends on that ``O_t`` does not show. Not in the paper
@@ -345,7 +352,7 @@ class AERRPolicy(SACPolicy):
         recall_fraction: float = 1.0,
         reward_uses_obs: bool = False,
         reward_variance_floor: float = 0.0,
-        reward_warmup_steps: int = 0,
+        reward_warmup_steps: int | None = None,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"AERRPolicy needs a continuous Box action space, got {action_space}")
@@ -411,6 +418,8 @@ class AERRPolicy(SACPolicy):
         ):
             raise ValueError(f"reward_variance_floor must be a number in [0, 1), got {reward_variance_floor!r}")
         self.reward_variance_floor = float(reward_variance_floor)
+        if reward_warmup_steps is None:
+            reward_warmup_steps = defaults["reward_warmup_steps"]
         if (
             isinstance(reward_warmup_steps, bool)
             or not isinstance(reward_warmup_steps, (int, np.integer))

@@ -20,7 +20,13 @@ from sb3_aerr.common.losses import aerr_loss, sac_actor_loss, sac_critic_loss
 from sb3_aerr.common.torch_layers import PRIOR_NAMES
 from sb3_aerr.common.type_aliases import AERRMemory
 from sb3_aerr.sac.baseline import SharedCnnSACPolicy
-from sb3_aerr.sac.policies import PRE_FORMAT2_DEFAULTS, AERRPolicy, resolve_lags, space_defaults
+from sb3_aerr.sac.policies import (
+    PRE_FORMAT2_DEFAULTS,
+    PRE_FORMAT3_DEFAULTS,
+    AERRPolicy,
+    resolve_lags,
+    space_defaults,
+)
 
 SelfSAC = TypeVar("SelfSAC", bound="SAC")
 
@@ -40,12 +46,14 @@ SPACE_DEFAULT_KEYS: tuple[str, ...] = (
     "latent_bound",
     "reward_loss_weight",
     "predict_loss_weight",
+    "reward_warmup_steps",
 )
-# 2: the policy_kwargs hold every space default, the reward and prediction weights included;
+# 3: the policy_kwargs hold every space default, the reward warm-up included;
+# 2: all but the warm-up, which was 0 (policies.PRE_FORMAT3_DEFAULTS);
 # 1: all but those two, which were 0 (policies.PRE_FORMAT2_DEFAULTS);
 # 0: before, when an image model's missing settings meant the defaults of then
 # (policies.LEGACY_IMAGE_DEFAULTS).
-AERR_SAVE_FORMAT = 2
+AERR_SAVE_FORMAT = 3
 
 
 class SAC(SB3SAC):
@@ -102,6 +110,8 @@ class SAC(SB3SAC):
             )
             if save_format < 2:
                 defaults.update(PRE_FORMAT2_DEFAULTS)
+            if save_format < 3:
+                defaults.update(PRE_FORMAT3_DEFAULTS)
             trunk_layers = (self.policy_kwargs.get("features_extractor_kwargs") or {}).get("conv_layers")
             if trunk_layers is not None:  # the extractor's layers are the policy's (AERRPolicy, conv_layers)
                 defaults["conv_layers"] = trunk_layers
