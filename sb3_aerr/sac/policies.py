@@ -103,10 +103,10 @@ VECTOR_DEFAULTS: dict[str, Any] = dict(
     # noise). Pendulum-P learns later with it: 0.88 at 10k and 0.96 at 20k, against 0.99 and 0.99 at weight 1.
     # The one-step prediction of O_{t+1} did not add to it.
     reward_loss_weight=30.0,
-    # Measured on both Pendulum tasks (docs/results/pomdp, section 8, 3 seeds): at full weight from the
-    # first step the reward term slowed Pendulum-P's start (0.88 at 10k against 0.99 at weight 1);
-    # ramped in linearly over the first 10k env steps, Pendulum-P learns as early as at weight 1 and
-    # Pendulum-V earlier than at either weight.
+    # Measured on both Pendulum tasks (docs/results/pomdp, section 8, 5 seeds): at full weight from the
+    # first step the reward term slowed Pendulum-P's start (0.88 at 10k against 0.99 at weight 1) and
+    # failed issue 11's bar; ramped in linearly over the first 10k env steps, Pendulum-P scores 0.98 at
+    # 10k and 0.99 at 20k, Pendulum-V 0.56 at 10k (full weight 0.45) and 0.88 at 20k (full weight 0.93).
     reward_warmup_steps=10_000,
     predict_loss_weight=0.0,
 )
