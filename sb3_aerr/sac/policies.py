@@ -36,6 +36,12 @@ def _check_weight(name: str, value: float) -> float:
     return float(value)
 
 
+def _check_count(name: str, value: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+    return int(value)
+
+
 def _batch_size(observation: PyTorchObs) -> int:
     """Number of observations in a (possibly Dict) batch."""
     return next(iter(observation.values())).shape[0] if isinstance(observation, dict) else observation.shape[0]
@@ -399,9 +405,7 @@ class AERRPolicy(SACPolicy):
         if sac_input not in SAC_INPUTS:
             raise ValueError(f"sac_input must be one of {SAC_INPUTS}, got {sac_input!r}")
         self.sac_input = sac_input
-        if isinstance(refresh_run, bool) or not isinstance(refresh_run, (int, np.integer)) or refresh_run < 0:
-            raise ValueError(f"refresh_run must be an integer >= 0, got {refresh_run!r}")
-        self.refresh_run = int(refresh_run)
+        self.refresh_run = _check_count("refresh_run", refresh_run)
         if (
             isinstance(recall_fraction, bool)
             or not isinstance(recall_fraction, (int, float, np.integer, np.floating))
@@ -418,15 +422,10 @@ class AERRPolicy(SACPolicy):
         ):
             raise ValueError(f"reward_variance_floor must be a number in [0, 1), got {reward_variance_floor!r}")
         self.reward_variance_floor = float(reward_variance_floor)
-        if reward_warmup_steps is None:
-            reward_warmup_steps = defaults["reward_warmup_steps"]
-        if (
-            isinstance(reward_warmup_steps, bool)
-            or not isinstance(reward_warmup_steps, (int, np.integer))
-            or reward_warmup_steps < 0
-        ):
-            raise ValueError(f"reward_warmup_steps must be an integer >= 0, got {reward_warmup_steps!r}")
-        self.reward_warmup_steps = int(reward_warmup_steps)
+        self.reward_warmup_steps = _check_count(
+            "reward_warmup_steps",
+            defaults["reward_warmup_steps"] if reward_warmup_steps is None else reward_warmup_steps,
+        )
         if features_extractor_class is None:
             if is_image_space(observation_space, check_channels=False, normalized_image=not normalize_images):
                 features_extractor_class = AERRCnnExtractor
