@@ -1,4 +1,4 @@
-"""DrQ's random shift and the replay buffer that applies it to sampled batches."""
+"""DrQ's random shift: the function, the replay buffer that applies it to sampled batches, and AERR's own shift."""
 
 import numpy as np
 import pytest
@@ -10,6 +10,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack
 from sb3_aerr.common.augment import RandomShiftReplayBuffer, random_shift
 from sb3_aerr.sac.baseline import SharedCnnSACPolicy
 from tests.test_baseline import TINY, TinyImageEnv
+from tests.test_recall_targets import image_recall_model
 
 IMAGE_SPACE = spaces.Box(0, 255, (2, 12, 10), np.uint8)
 ACTION_SPACE = spaces.Box(-1.0, 1.0, (2,), np.float32)
@@ -117,3 +118,64 @@ def test_stock_sac_trains_on_shifted_stacked_frames() -> None:
     model.learn(30)
     after = model.policy.critic.features_extractor.parameters()
     assert any(not th.equal(a, b) for a, b in zip(before, after, strict=True))
+
+
+# --- the random shift inside AERR (AERRPolicy(image_shift=...)) ----------------------------------
+
+
+def test_aerr_trunk_reads_shifted_frames_in_training_and_reconstructs_the_clean_ones() -> None:
+    model = image_recall_model(image_shift=3)
+    seen: list[th.Tensor] = []
+    model.trunk.register_forward_hook(lambda module, inputs, output: seen.append(inputs[0].detach().clone()))
+    obs = th.randint(0, 256, (16, 1, 36, 36), dtype=th.uint8)
+    args = (th.zeros(16, 1), th.zeros(16, 1), th.zeros(16, 3, 3), th.ones(16, 3))
+    clean = obs.float() / 255
+
+    out = model.train()(obs, *args)
+    th.testing.assert_close(out.observations["obs"], clean)  # the decoder's target: the frame as stored
+    offsets = [_offset_of(o.numpy(), s.numpy(), pad=3) for o, s in zip(clean, seen[-1], strict=True)]
+    assert len(set(offsets)) > 4  # each sample shifted by its own offset, within +-3 px
+
+    model.eval()(obs, *args)
+    th.testing.assert_close(seen[-1], clean)  # acting and the memory tools: no shift
+    model.train()
+    assert model.augment({"obs": clean})["obs"].shape == clean.shape
+
+
+def test_aerr_sac_update_shifts_o_t_and_o_t1_and_saves_the_setting(tmp_path, monkeypatch) -> None:
+    import sb3_aerr.common.torch_layers as torch_layers
+    from sb3_aerr import SAC as AERRSAC
+    from tests.test_settings import tiny_image_model
+
+    model = tiny_image_model(image_shift=2)
+    model.learn(40)
+    calls: list[tuple[int, int]] = []
+
+    def counting_shift(images: th.Tensor, pad: int, generator: th.Generator | None = None) -> th.Tensor:
+        calls.append((len(images), pad))
+        return random_shift(images, pad, generator)
+
+    monkeypatch.setattr(torch_layers, "random_shift", counting_shift)
+    model.train(gradient_steps=1, batch_size=8)
+    assert calls == [(8, 2), (8, 2)]  # O_t for the encoder, O_{t+1} for the TD target; no other pass
+    calls.clear()
+    model.predict(model.env.reset(), state=None, episode_start=np.ones(1, dtype=bool))
+    assert calls == []  # acting reads the frame as it is
+    model.save(tmp_path / "m")
+    assert AERRSAC.load(tmp_path / "m", device="cpu").policy.aerr.image_shift == 2
+    assert tiny_image_model().policy.aerr.image_shift == 0  # off by default
+
+
+@pytest.mark.parametrize("bad", [-1, 1.5, True, "2"])
+def test_aerr_image_shift_rejects_bad_values(bad) -> None:
+    from tests.test_settings import tiny_image_model
+
+    with pytest.raises(ValueError, match="image_shift"):
+        tiny_image_model(image_shift=bad)
+
+
+def test_aerr_image_shift_needs_an_image() -> None:
+    from sb3_aerr import SAC as AERRSAC
+
+    with pytest.raises(ValueError, match="image_shift=2 shifts images"):
+        AERRSAC("AERRPolicy", "Pendulum-P-v0", buffer_size=100, policy_kwargs=dict(image_shift=2), device="cpu")

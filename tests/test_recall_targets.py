@@ -213,8 +213,8 @@ def test_recall_image_term_is_the_calibrated_nll_of_the_drawn_frame():
         aerr_loss(forward, **common)
 
 
-def image_recall_model() -> AERRModel:
-    """A tiny image model with lags (1, 2, 4) that recalls the frames 2 and 4 steps back."""
+def image_recall_model(**overrides) -> AERRModel:
+    """A tiny image model with lags (1, 2, 4) that recalls the frames 2 and 4 steps back; ``overrides``: more kwargs."""
     from sb3_aerr.common.torch_layers import AERRCnnExtractor
 
     th.manual_seed(0)
@@ -228,7 +228,7 @@ def image_recall_model() -> AERRModel:
         encoder_net_arch=(8,),
         decoder_net_arch=(8,),
         image_channels=(4, 4, 4, 4),
-        obs_lags=(2, 4),
+        **{"obs_lags": (2, 4), **overrides},
     )
 
 

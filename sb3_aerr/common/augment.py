@@ -28,12 +28,13 @@ from stable_baselines3.common.preprocessing import is_image_space, is_image_spac
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
-__all__ = ["RandomShiftReplayBuffer", "random_shift"]
+__all__ = ["RandomShiftReplayBuffer", "check_pad", "random_shift"]
 
 
-def _check_pad(pad: object) -> None:
+def check_pad(pad: object, name: str = "pad") -> None:
+    """Raise a ``ValueError`` naming ``name`` unless ``pad`` is a whole number ``>= 0``."""
     if isinstance(pad, bool) or not isinstance(pad, (int, np.integer)) or pad < 0:
-        raise ValueError(f"pad must be an integer >= 0, got {pad!r}")
+        raise ValueError(f"{name} must be an integer >= 0, got {pad!r}")
 
 
 def random_shift(images: th.Tensor, pad: int, generator: th.Generator | None = None) -> th.Tensor:
@@ -50,7 +51,7 @@ def random_shift(images: th.Tensor, pad: int, generator: th.Generator | None = N
     """
     if images.dim() != 4:
         raise ValueError(f"random_shift expects a [B, C, H, W] batch, got shape {tuple(images.shape)}")
-    _check_pad(pad)
+    check_pad(pad)
     if pad == 0:
         return images
     batch, _, height, width = images.shape
@@ -92,7 +93,7 @@ class RandomShiftReplayBuffer(ReplayBuffer):
                 "RandomShiftReplayBuffer needs a channel-first image observation space (uint8 Box [C, H, W] in "
                 f"[0, 255], as SB3's VecTransposeImage gives), got {observation_space}"
             )
-        _check_pad(pad)
+        check_pad(pad)
         assert isinstance(observation_space, spaces.Box)
         height, width = observation_space.shape[1:]
         if 2 * pad >= min(height, width):

@@ -18,6 +18,7 @@ from stable_baselines3.common.preprocessing import get_flattened_obs_dim, is_ima
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
 from torch import nn
 
+from sb3_aerr.common.augment import check_pad, random_shift
 from sb3_aerr.common.type_aliases import AERRDecoded, AERRForward, DiagGaussian, TensorObs
 
 DEFAULT_LATENT_DIM = 512  # the paper: "two vectors of length 512"
@@ -488,6 +489,10 @@ class AERRModel(nn.Module):
     :param predict_next: decode the forward prior's mean of ``Z_{t+1}`` given ``(Z_t, A_t)`` into
         ``O_{t+1}`` (vector parts; see ``AERRPolicy(predict_loss_weight=...)``); needs the forward prior
         with the action
+    :param image_shift: in training mode, the trunk reads each image part shifted by a random whole
+        number of pixels in ``[-image_shift, image_shift]`` per sample and axis (DrQ's random shift,
+        :func:`~sb3_aerr.common.augment.random_shift`), while the decoder's targets stay the unshifted
+        frames; 0: no shift. In eval mode (acting, the memory tools) the trunk reads the frame as it is
     """
 
     def __init__(
@@ -513,6 +518,7 @@ class AERRModel(nn.Module):
         reward_head: bool = False,
         predict_next: bool = False,
         reward_uses_obs: bool = False,
+        image_shift: int = 0,
     ) -> None:
         super().__init__()
         lags, priors = validate_aerr_config(latent_dim, lags, priors)
@@ -554,6 +560,10 @@ class AERRModel(nn.Module):
             for key, part in observation_parts(observation_space).items()
             if is_image_space(part, check_channels=False, normalized_image=not normalize_images)
         )
+        check_pad(image_shift, "image_shift")
+        if image_shift and not self.image_keys:
+            raise ValueError(f"image_shift={image_shift} shifts images, and this observation space has none")
+        self.image_shift = int(image_shift)
         for key, part in observation_parts(observation_space).items():
             if key in self.image_keys:
                 assert isinstance(part, spaces.Box)
@@ -620,6 +630,15 @@ class AERRModel(nn.Module):
         if isinstance(processed, dict):
             return processed
         return {OBS_KEY: processed}
+
+    def augment(self, parts: dict[str, th.Tensor]) -> dict[str, th.Tensor]:
+        """The parts the trunk reads in an update: images randomly shifted (``image_shift``, training mode only)."""
+        if not (self.training and self.image_shift):
+            return parts
+        return {
+            key: random_shift(value, self.image_shift) if key in self.image_keys else value
+            for key, value in parts.items()
+        }
 
     def extract_features(self, parts: dict[str, th.Tensor]) -> th.Tensor:
         """Trunk features of the preprocessed observation parts ``[B, F]``."""
@@ -736,8 +755,8 @@ class AERRModel(nn.Module):
         :param actions: ``A_t`` ``[B, A]``, for the reward head and the one-step prediction (where enabled)
         """
         assert not context.requires_grad, "the context C_t is replay data; it must not carry a graph"
-        parts = self.preprocess(observations)
-        features = self.extract_features(parts)
+        parts = self.preprocess(observations)  # the decoder's targets, unshifted
+        features = self.extract_features(self.augment(parts))
         posterior = self.posterior_from_features(features, prev_actions, firsts, context, context_mask)
         latents = posterior.mean + posterior.log_std.exp() * th.randn_like(posterior.mean)  # Z_t ~ q
         priors: dict[str, DiagGaussian] = {}

@@ -307,6 +307,11 @@ class AERRPolicy(SACPolicy):
     :param reward_uses_obs: The reward head (``reward_loss_weight > 0``) models ``p(R_t | Z_t, O_t, A_t)``,
         reading the trunk features of ``O_t`` beside the latent, so that the term asks the latent only for
         the part of the state the reward depends on that ``O_t`` does not show. Not in the paper
+    :param image_shift: DrQ's augmentation inside AERR: in updates the trunk reads ``O_t`` and
+        ``O_{t+1}`` each randomly shifted by up to ``image_shift`` pixels per axis (replicate padding and
+        a random crop, :func:`~sb3_aerr.common.augment.random_shift`), while the decoder reconstructs the
+        unshifted frames; acting and the memory tools read the frame as it is. 0: no shift. Image
+        observations only. Not in the paper
     """
 
     def __init__(
@@ -359,6 +364,7 @@ class AERRPolicy(SACPolicy):
         reward_uses_obs: bool = False,
         reward_variance_floor: float = 0.0,
         reward_warmup_steps: int | None = None,
+        image_shift: int = 0,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"AERRPolicy needs a continuous Box action space, got {action_space}")
@@ -508,6 +514,7 @@ class AERRPolicy(SACPolicy):
             reward_uses_obs=reward_uses_obs,
             reward_variance_floor=self.reward_variance_floor,
             reward_warmup_steps=self.reward_warmup_steps,
+            image_shift=image_shift,
         )
         self.obs_lags = obs_lags
         self.latent_dim = latent_dim
@@ -536,6 +543,7 @@ class AERRPolicy(SACPolicy):
             reward_head=self.loss_weights["reward_loss_weight"] > 0,
             predict_next=self.loss_weights["predict_loss_weight"] > 0,
             reward_uses_obs=reward_uses_obs,
+            image_shift=image_shift,
         )
         lr = aerr_learning_rate if aerr_learning_rate is not None else lr_schedule(1)
         self.aerr_optimizer = self.optimizer_class(self.aerr.parameters(), lr=lr, **self.optimizer_kwargs)  # type: ignore[call-arg]

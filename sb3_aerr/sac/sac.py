@@ -281,7 +281,7 @@ class SAC(SB3SAC):
             with th.no_grad():
                 next_context = th.cat([latents.detach().unsqueeze(1), data.next_context[:, 1:]], dim=1)  # [B, L, D]
                 not_first = th.zeros_like(data.firsts)
-                next_features = aerr.extract_features(next_parts)
+                next_features = aerr.extract_features(aerr.augment(next_parts))  # shifted as O_t is (DrQ)
                 next_latents = aerr.posterior_from_features(
                     next_features, data.actions, not_first, next_context, data.next_context_mask
                 ).mean
