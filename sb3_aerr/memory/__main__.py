@@ -26,6 +26,7 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 
+from sb3_aerr.common.cli import UsageError, load_sac
 from sb3_aerr.memory.associate import associate
 from sb3_aerr.memory.callbacks import named_controller
 from sb3_aerr.memory.episodes import record_episodes
@@ -46,10 +47,6 @@ from sb3_aerr.memory.recall import recall
 def _controller(name: str, seed: int) -> Any:
     """``--policy``: ``"model"`` (the agent acts) or a controller name of :func:`named_controller`."""
     return named_controller("agent" if name == "model" else name, seed)
-
-
-class UsageError(Exception):
-    """A bad argument of the command line: reported in one line, exit code 2."""
 
 
 def _spaces_match(model_space: gym.Space, env_space: gym.Space) -> bool:
@@ -74,15 +71,8 @@ def load_checked(model_path: str, env_id: str, env_kwargs: dict[str, Any], devic
         ``AERRPolicy``, an unknown env id, or an env whose spaces differ from the model's
     """
     from sb3_aerr.sac.policies import AERRPolicy
-    from sb3_aerr.sac.sac import SAC
 
-    path = model_path if os.path.isfile(model_path) or model_path.endswith(".zip") else model_path + ".zip"
-    if not os.path.isfile(path):
-        raise UsageError(f"--model {model_path}: no such file")
-    try:
-        model = SAC.load(path, device=device)
-    except Exception as error:  # a zip that SB3 cannot read, or a model of another algorithm
-        raise UsageError(f"--model {model_path}: not a loadable SAC model ({type(error).__name__}: {error})") from None
+    model = load_sac(model_path, device)
     if not isinstance(model.policy, AERRPolicy):
         raise UsageError(
             f"--model {model_path}: the memory tools need an AERR model (SAC with AERRPolicy), "

@@ -1,0 +1,31 @@
+"""What the command-line tools share: their one-line usage errors and loading a saved SAC model."""
+
+import os
+from typing import Any
+
+__all__ = ["UsageError", "load_sac"]
+
+
+class UsageError(Exception):
+    """A bad argument of the command line: reported in one line, exit code 2."""
+
+
+def load_sac(path: str, device: str = "cpu", flag: str = "--model") -> Any:
+    """
+    Load a model saved by SB3's (or sb3_aerr's) ``SAC``, the ``.zip`` suffix optional.
+
+    :param path: the file
+    :param device: torch device of the loaded model
+    :param flag: the command-line option that named the file, for the error messages
+    :return: the ``sb3_aerr.SAC`` model (stock SB3 policies included)
+    :raises UsageError: a missing file, or one that SB3 cannot load as SAC
+    """
+    from sb3_aerr.sac.sac import SAC
+
+    file = path if os.path.isfile(path) or path.endswith(".zip") else path + ".zip"
+    if not os.path.isfile(file):
+        raise UsageError(f"{flag} {path}: no such file")
+    try:
+        return SAC.load(file, device=device)
+    except Exception as error:  # a zip that SB3 cannot read, or a model of another algorithm
+        raise UsageError(f"{flag} {path}: not a loadable SAC model ({type(error).__name__}: {error})") from None
