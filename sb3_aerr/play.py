@@ -8,8 +8,9 @@ The env's camera size is the one the model's observation space says (36 px for t
 and a model trained on ``k`` stacked frames (``C = k`` channels of a gray camera) gets
 ``VecFrameStack(k)``, so AERR-SAC and the pixel baselines play the same rooms. Rooms come from
 ``--seed``: the env is seeded once and each episode's auto-reset draws the next room, as in the
-final evaluations of ``python -m sb3_aerr.bench.curves``. Episodes are deterministic and, for
-AERR-SAC, act with the recurrent memory (SB3's ``evaluate_policy``).
+final evaluations of ``python -m sb3_aerr.bench.curves``. Episodes are deterministic (the
+policy's mode; ``--stochastic`` samples the actions) and, for AERR-SAC, act with the recurrent
+memory (SB3's ``evaluate_policy``).
 
 ``--video`` writes the first ``--video-rooms`` episodes as a GIF (or MP4, by the suffix) of the
 env's ``rgb_array`` view, the overhead view beside the front camera, and ``--strip`` a PNG of a
@@ -145,15 +146,23 @@ def make_play_env(image_size: int, n_stack: int, seed: int, video_rooms: int = 0
     return VecTransposeImage(env)
 
 
-def play(model: BaseAlgorithm, rooms: int, seed: int, video_rooms: int = 0, render_size: int = 160) -> PlayResult:
+def play(
+    model: BaseAlgorithm,
+    rooms: int,
+    seed: int,
+    video_rooms: int = 0,
+    render_size: int = 160,
+    deterministic: bool = True,
+) -> PlayResult:
     """
-    Play ``rooms`` deterministic episodes in the rooms of ``seed``; record the first ``video_rooms``.
+    Play ``rooms`` episodes in the rooms of ``seed``; record the first ``video_rooms``.
 
     :param model: a RoombaDock pixel agent (:func:`load_agent`)
     :param rooms: number of episodes, ``>= 1``
     :param seed: seed of the env, which draws the rooms
     :param video_rooms: number of episodes whose ``rgb_array`` frames are kept
     :param render_size: side of each half of the rendered view (pixels)
+    :param deterministic: act by the policy's mode (the default, as every evaluation here), or sample
     """
     from sb3_aerr.bench.curves import evaluate_episodes
 
@@ -162,7 +171,7 @@ def play(model: BaseAlgorithm, rooms: int, seed: int, video_rooms: int = 0, rend
     image_size, n_stack = camera_of(model)
     env = make_play_env(image_size, n_stack, seed, min(video_rooms, rooms), render_size)
     try:
-        episodes = evaluate_episodes(model, env, rooms)
+        episodes = evaluate_episodes(model, env, rooms, deterministic)
         recorders = env.get_attr("episodes") if video_rooms else [[]]
     finally:
         env.close()
@@ -207,6 +216,7 @@ def main(argv: list[str] | None = None) -> PlayResult:
     parser.add_argument("--video-rooms", type=int, default=2)
     parser.add_argument("--strip", default=None, help="write frames of the first recorded episode here (.png)")
     parser.add_argument("--render-size", type=int, default=160, help="side of each half of the rendered view")
+    parser.add_argument("--stochastic", action="store_true", help="sample the actions (default: the policy's mode)")
     parser.add_argument("--device", default="cpu")
     args = parser.parse_args(argv)
     if args.rooms < 1:
@@ -217,7 +227,7 @@ def main(argv: list[str] | None = None) -> PlayResult:
     recorded = args.video_rooms if args.video or args.strip else 0
     try:
         model = load_agent(args.model, args.device)
-        result = play(model, args.rooms, args.seed, recorded, args.render_size)
+        result = play(model, args.rooms, args.seed, recorded, args.render_size, not args.stochastic)
         print(result.summary())
         if args.video:
             print(f"video: {write_video(result.frames, args.video)}")

@@ -63,6 +63,8 @@ def test_play_uses_the_models_camera_and_records_the_first_rooms(aerr_agent, tmp
     assert "rooms" in result.summary()
     again = play(model, rooms=2, seed=3)
     assert [r["reward"] for r in again.episodes] == [r["reward"] for r in result.episodes]  # the seed fixes the rooms
+    sampled = play(model, rooms=2, seed=3, deterministic=False)
+    assert [r["reward"] for r in sampled.episodes] != [r["reward"] for r in result.episodes]  # --stochastic samples
 
 
 def test_play_cli_writes_the_video_and_the_strip(aerr_agent, tmp_path, capsys):
@@ -118,3 +120,13 @@ def test_play_refuses_bad_counts(aerr_agent, capsys):
         main(["--model", aerr_agent, "--video", "x.gif", "--video-rooms", "0"])
     with pytest.raises(UsageError):
         play(load_agent(aerr_agent), rooms=0, seed=0)
+
+
+def test_demo_shows_the_agent_it_is_given(aerr_agent, tmp_path, capsys):
+    from sb3_aerr.demo import show_agent
+
+    result = show_agent(aerr_agent, str(tmp_path / "agent"), rooms=1, seed=0, video_rooms=1)
+    assert len(result.episodes) == 1
+    for name in ("docking.gif", "docking.png", "memory/metrics.json", "memory/recall_0.png"):
+        assert (tmp_path / "agent" / name).is_file(), name
+    assert "shipped agent" in capsys.readouterr().out

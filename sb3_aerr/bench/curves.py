@@ -257,15 +257,18 @@ EPISODE_FIELDS = [
 ]
 
 
-def evaluate_episodes(model: BaseAlgorithm, env: VecEnv, n_episodes: int) -> list[dict[str, Any]]:
+def evaluate_episodes(
+    model: BaseAlgorithm, env: VecEnv, n_episodes: int, deterministic: bool = True
+) -> list[dict[str, Any]]:
     """
-    Deterministic episodes, one record each: docked, capped time to dock, return, whether the dock was
+    Episodes (deterministic unless asked), one record each: docked, capped time to dock, return, whether the dock was
     in the camera's field of view at the start (the reset's ``info["dock_in_view"]``) and in which
     fraction of the observations the agent acted on.
 
     :param model: the agent
     :param env: a one-environment VecEnv over a ``RoombaDock`` env, seeded by the caller
     :param n_episodes: number of episodes
+    :param deterministic: act by the policy's mode (False: sample the actions)
     :return: one dict per episode, in the order played
     """
     if env.num_envs != 1:
@@ -300,7 +303,7 @@ def evaluate_episodes(model: BaseAlgorithm, env: VecEnv, n_episodes: int) -> lis
         )
         in_view.clear()
 
-    evaluate_policy(model, env, n_eval_episodes=n_episodes, deterministic=True, callback=on_step)
+    evaluate_policy(model, env, n_eval_episodes=n_episodes, deterministic=deterministic, callback=on_step)
     return records
 
 
