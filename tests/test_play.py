@@ -130,3 +130,14 @@ def test_demo_shows_the_agent_it_is_given(aerr_agent, tmp_path, capsys):
     for name in ("docking.gif", "docking.png", "memory/metrics.json", "memory/recall_0.png"):
         assert (tmp_path / "agent" / name).is_file(), name
     assert "shipped agent" in capsys.readouterr().out
+
+
+def test_demo_refuses_a_missing_agent_before_training(tmp_path, capsys):
+    from sb3_aerr.demo import main as demo_main
+
+    with pytest.raises(SystemExit) as exit_info:
+        demo_main(["--out", str(tmp_path), "--agent", str(tmp_path / "missing.zip")])
+    assert exit_info.value.code == 2 and "no such file" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        demo_main(["--out", str(tmp_path), "--agent", "", "--agent-rooms", "0"])
+    assert not any(tmp_path.iterdir())  # nothing was trained or written
