@@ -417,7 +417,13 @@ def test_curves_train_resume_and_final_eval(tmp_path: Path, capsys: pytest.Captu
     assert "dock out of view at start" in capsys.readouterr().out
     assert len(list((tmp_path / "sac_shared" / "seed0" / "zoo").rglob("RoombaDock-v0_*"))) == n_folders
 
-    with pytest.raises(FileNotFoundError, match="no checkpoint for aerr_sac seed 0"):
+    # The best evaluation's checkpoint: both scored 0, so the first of equals (501 steps) is kept.
+    assert (tmp_path / "sac_shared" / "seed0" / "best_model.txt").read_text() == "steps=501 success_rate=0.0\n"
+    curves.main([*common, "--final-eval", "1", "--final-eval-seed", "6", "--checkpoint", "best"])
+    with (tmp_path / "final_eval_best.csv").open() as f:
+        assert [e["steps"] for e in csv.DictReader(f)] == ["501"]
+
+    with pytest.raises(FileNotFoundError, match="no last checkpoint for aerr_sac seed 0"):
         curves.main(["--methods", "aerr_sac", "--seeds", "0", "--out", str(tmp_path), "--final-eval", "1"])
     with pytest.raises(SystemExit):
         curves.main([*common, "--final-eval", "-1"])

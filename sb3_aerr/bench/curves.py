@@ -36,7 +36,9 @@ Its runs live beside the method's own (``OUT/METHOD+TAG/seedS/``), in the same f
 summaries; its final evaluation goes to ``OUT/final_eval+TAG.csv``. A run remembers its
 ``--params`` (``params.txt``) and refuses to resume, or to be evaluated, with others.
 
-``--final-eval N`` instead loads each run's last checkpoint and plays ``N`` deterministic
+Each run also keeps the checkpoint of its best evaluation so far, ``best_model.zip`` (as SB3's
+``EvalCallback``; ``best_model.txt`` names its steps). ``--final-eval N`` instead loads each run's
+last checkpoint (``--checkpoint best``: that one) and plays ``N`` deterministic
 episodes on the same rooms for every method (``OUT/final_eval.csv``, one row per episode), split
 by where the dock was at the start: roughly ahead or not (the env's ``info["dock_in_view"]``: the
 docked position's bearing within half the camera's field of view, ignoring occlusion and the
@@ -53,6 +55,7 @@ import csv
 import math
 import os
 import re
+import shutil
 import tempfile
 import time
 from collections.abc import Sequence
@@ -160,9 +163,15 @@ def run_name(method: str, tag: str | None = None) -> str:
     return f"{method}+{tag}" if tag else method
 
 
-def checkpoint_path(out: Path, name: str, seed: int) -> Path:
-    """The last checkpoint of a run: ``OUT/NAME/seedS/model.zip`` (``NAME``: see :func:`run_name`)."""
-    return out / name / f"seed{seed}" / "model.zip"
+CHECKPOINTS = {"last": "model.zip", "best": "best_model.zip"}
+
+
+def checkpoint_path(out: Path, name: str, seed: int, which: str = "last") -> Path:
+    """
+    A run's checkpoint: ``OUT/NAME/seedS/model.zip`` (``NAME``: see :func:`run_name`), or with
+    ``which="best"`` ``best_model.zip``, the checkpoint of its best evaluation so far (the first of equals).
+    """
+    return out / name / f"seed{seed}" / CHECKPOINTS[which]
 
 
 def label(name: str) -> str:
@@ -328,11 +337,19 @@ def evaluate(model: BaseAlgorithm, env: VecEnv, n_episodes: int) -> dict[str, fl
 
 
 def load_for_evaluation(
-    name: str, seed: int, out: Path, scale: str, env_id: str, device: str, params: dict[str, Any] | None = None
+    name: str,
+    seed: int,
+    out: Path,
+    scale: str,
+    env_id: str,
+    device: str,
+    params: dict[str, Any] | None = None,
+    which: str = "last",
 ) -> tuple[BaseAlgorithm, VecEnv]:
     """
-    A run's last checkpoint and an evaluation env built as in training, without its replay buffer
-    (1 GB for the frame-stack baseline at 100k steps) and without a new zoo log folder.
+    A run's checkpoint (``which``: see :func:`checkpoint_path`) and an evaluation env built as in
+    training, without its replay buffer (1 GB for the frame-stack baseline at 100k steps) and without
+    a new zoo log folder.
 
     :return: the model and a one-environment evaluation VecEnv
     """
@@ -343,29 +360,33 @@ def load_for_evaluation(
         unprocessed, _ = manager.read_hyperparameters()
         _, manager.env_wrapper, _, manager.vec_env_wrapper = manager._preprocess_hyperparams(unprocessed)
         eval_env = manager.create_envs(1, eval_env=True)
-    model = rl_zoo3.utils.ALGOS[manager.algo].load(checkpoint_path(out, name, seed), env=eval_env, device=device)
+    model = rl_zoo3.utils.ALGOS[manager.algo].load(checkpoint_path(out, name, seed, which), env=eval_env, device=device)
     return model, eval_env
 
 
 def final_evaluation(args: argparse.Namespace) -> Path:
     """
-    Play ``args.final_eval`` episodes with each run's last checkpoint; write ``OUT/final_eval.csv``
-    (``OUT/final_eval+TAG.csv`` for a variant, so that it does not replace the methods' own).
+    Play ``args.final_eval`` episodes with each run's last checkpoint (``--checkpoint best``: its
+    best one); write ``OUT/final_eval.csv`` (``OUT/final_eval+TAG.csv`` for a variant, so that it does
+    not replace the methods' own; ``..._best.csv`` for the best checkpoints).
     """
     names = [run_name(method, args.tag) for method in args.methods]
     missing = [
         f"{name} seed {seed}"
         for name in names
         for seed in args.seeds
-        if not checkpoint_path(args.out, name, seed).is_file()
+        if not checkpoint_path(args.out, name, seed, args.checkpoint).is_file()
     ]
     if missing:
-        raise FileNotFoundError(f"no checkpoint for {', '.join(missing)} under {args.out}")
-    path = args.out / f"{run_name('final_eval', args.tag)}.csv"
+        raise FileNotFoundError(f"no {args.checkpoint} checkpoint for {', '.join(missing)} under {args.out}")
+    suffix = "_best" if args.checkpoint == "best" else ""
+    path = args.out / f"{run_name('final_eval', args.tag)}{suffix}.csv"
     rows: list[dict[str, Any]] = []
     for name in names:
         for seed in args.seeds:
-            model, eval_env = load_for_evaluation(name, seed, args.out, args.scale, args.env, args.device, args.params)
+            model, eval_env = load_for_evaluation(
+                name, seed, args.out, args.scale, args.env, args.device, args.params, args.checkpoint
+            )
             eval_env.seed(args.final_eval_seed)  # the same rooms for every method and seed
             for record in evaluate_episodes(model, eval_env, args.final_eval):
                 rows.append({"method": name, "seed": seed, "steps": model.num_timesteps, **record})
@@ -438,6 +459,11 @@ def advance(run: Run, target: int, eval_episodes: int) -> None:
     }
     run.rows.append(row)
     _write_rows(run.directory / "evals.csv", run.rows)
+    if all(row["success_rate"] > earlier["success_rate"] for earlier in run.rows[:-1]):
+        # As SB3's EvalCallback keeps best_model.zip; its evaluation is the row with these steps.
+        shutil.copyfile(run.directory / "model.zip", run.directory / "best_model.tmp.zip")
+        os.replace(run.directory / "best_model.tmp.zip", run.directory / "best_model.zip")
+        (run.directory / "best_model.txt").write_text(f"steps={run.steps} success_rate={row['success_rate']}\n")
     print(
         f"{run.method:15s} seed {run.seed} steps {run.steps:7d} wall {run.wall_s:7.0f}s  success "
         f"{row['success_rate']:.2f}  time to dock {row['time_to_dock']:.1f}s "
@@ -611,6 +637,12 @@ def main(argv: Sequence[str] | None = None) -> None:
         "--final-eval", type=int, default=0, metavar="N", help="only play N episodes with each last checkpoint"
     )
     parser.add_argument("--final-eval-seed", type=int, default=123, help="seed of the final evaluation's rooms")
+    parser.add_argument(
+        "--checkpoint",
+        choices=tuple(CHECKPOINTS),
+        default="last",
+        help="which checkpoint --final-eval plays: the last, or the one of each run's best evaluation",
+    )
     add_variant_arguments(parser)
     args = parser.parse_args(argv)
     check_variant_arguments(parser, args)
