@@ -317,6 +317,13 @@ def aerr_loss(
     return terms
 
 
+def scale_gradient(x: th.Tensor, scale: float) -> th.Tensor:
+    """``x`` unchanged in the forward pass, its gradient multiplied by ``scale`` in the backward pass."""
+    if scale == 1.0:
+        return x
+    return x * scale + x.detach() * (1.0 - scale)
+
+
 def sac_critic_loss(current_q_values: Sequence[th.Tensor], target_q_values: th.Tensor) -> th.Tensor:
     """SAC's critic loss: half the summed MSE of each Q-network against the (detached) TD target."""
     return 0.5 * sum(F.mse_loss(q, target_q_values) for q in current_q_values)  # type: ignore[return-value]

@@ -236,7 +236,11 @@ class AERRPolicy(SACPolicy):
     :param critic_trains_encoder: Let the critic's loss reach the encoder (SAC-AE / DrQ
         convention); by default SAC leaves the representation task-independent. The actor's
         gradient never reaches it. Experimental: on the bit-memory task the critic loss
-        diverged within about 1500 updates, with or without a Polyak-averaged target encoder
+        diverged within about 1500 updates, with or without a Polyak-averaged target encoder.
+        Under a calibrated likelihood the reconstruction's gradient on the encoder dwarfs the critic's
+        (RoombaDock, 36 px: about 1000x on the trunk), so scale the latter with ``critic_encoder_weight``
+    :param critic_encoder_weight: With ``critic_trains_encoder``, the factor on the critic loss's gradient
+        into the encoder (the critic's own update is unchanged). Not in the paper
     :param encoder_net_arch: Hidden layers of the posterior MLP (``None``: by space, 512 for images, 256 for vectors)
     :param decoder_net_arch: Hidden layers of the decoder torso (``None``: by space)
     :param prior_net_arch: Hidden layers of the learned priors (``None``: by space)
@@ -344,6 +348,7 @@ class AERRPolicy(SACPolicy):
         likelihood: str | None = None,
         forward_uses_action: bool = True,
         critic_trains_encoder: bool = False,
+        critic_encoder_weight: float = 1.0,
         encoder_net_arch: Sequence[int] | None = None,
         decoder_net_arch: Sequence[int] | None = None,
         prior_net_arch: Sequence[int] | None = None,
@@ -412,6 +417,12 @@ class AERRPolicy(SACPolicy):
             raise ValueError(f"sac_input must be one of {SAC_INPUTS}, got {sac_input!r}")
         self.sac_input = sac_input
         self.refresh_run = _check_count("refresh_run", refresh_run)
+        self.critic_encoder_weight = _check_weight("critic_encoder_weight", critic_encoder_weight)
+        if self.critic_encoder_weight != 1.0 and not critic_trains_encoder:
+            raise ValueError(
+                f"critic_encoder_weight={critic_encoder_weight!r} scales the critic's gradient into the encoder, "
+                "which it only has with critic_trains_encoder=True"
+            )
         if (
             isinstance(recall_fraction, bool)
             or not isinstance(recall_fraction, (int, float, np.integer, np.floating))
@@ -497,6 +508,7 @@ class AERRPolicy(SACPolicy):
             likelihood=likelihood,
             forward_uses_action=forward_uses_action,
             critic_trains_encoder=critic_trains_encoder,
+            critic_encoder_weight=self.critic_encoder_weight,
             encoder_net_arch=tuple(encoder_net_arch),
             decoder_net_arch=tuple(decoder_net_arch),
             prior_net_arch=tuple(prior_net_arch),

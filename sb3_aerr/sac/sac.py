@@ -16,7 +16,7 @@ from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_aerr.common.buffers import AERRReplayBuffer
-from sb3_aerr.common.losses import aerr_loss, sac_actor_loss, sac_critic_loss
+from sb3_aerr.common.losses import aerr_loss, sac_actor_loss, sac_critic_loss, scale_gradient
 from sb3_aerr.common.torch_layers import PRIOR_NAMES
 from sb3_aerr.common.type_aliases import AERRMemory
 from sb3_aerr.sac.baseline import SharedCnnSACPolicy
@@ -290,7 +290,10 @@ class SAC(SB3SAC):
 
             # 3. SAC on the latent. The actor never trains the encoder; the critic only if asked.
             critic_latents = policy.actor_input(
-                latents if policy.critic_trains_encoder else latents.detach(), out.features
+                scale_gradient(latents, policy.critic_encoder_weight)
+                if policy.critic_trains_encoder
+                else latents.detach(),
+                out.features,
             )
             actor_latents = policy.actor_input(latents.detach(), out.features)
             if self.use_sde:
