@@ -257,6 +257,18 @@ def test_run_envs(tmp_path: Path) -> None:
     assert spec("sac_masked").directory == tmp_path / "Pendulum-P-v0" / "sac_masked" / "seed0"
 
 
+def test_build_model_leaves_the_specs_params_alone(tmp_path: Path) -> None:
+    # Seeds of one --params share its nested dicts; SB3's SAC adds use_sde to policy_kwargs, and a later
+    # seed's run then failed the params check against its params.txt (seen with --jobs 1).
+    params = {"policy_kwargs": {"reward_warmup_steps": 10}}
+    for seed in (0, 1):
+        spec = bench.RunSpec("Pendulum-P-v0", "aerr_sac", seed, 100, 100, 1, tmp_path, tag="t", params=params)
+        env = bench.make_env(spec, seed=seed)
+        bench.build_model(spec, env)
+        env.close()
+        assert params == {"policy_kwargs": {"reward_warmup_steps": 10}}
+
+
 def test_help() -> None:
     with pytest.raises(SystemExit) as exit_info:
         dispatcher.main(["pomdp", "--help"])

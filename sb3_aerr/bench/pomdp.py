@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import copy
 import csv
 import math
 import multiprocessing
@@ -305,7 +306,7 @@ def build_model(spec: RunSpec, env: VecEnv) -> BaseAlgorithm:
     if issubclass(cls, OffPolicyAlgorithm):
         default_steps = FAMILY_DEFAULTS[family(spec.task)][0]
         kwargs["buffer_size"] = min(MAX_BUFFER, max(spec.steps, default_steps))
-    kwargs.update(spec.params)
+    kwargs.update(copy.deepcopy(spec.params))  # SB3 fills in policy_kwargs: the next seed's spec must not see it
     policy = {"aerr_sac": "AERRPolicy", "recurrent_ppo": "MlpLstmPolicy"}.get(spec.method, "MlpPolicy")
     return cls(policy, env, **kwargs)
 
