@@ -42,6 +42,7 @@ RoombaDock-v0:
     latent_bound=3.0,
     aerr_learning_rate=1e-3,
     obs_balance=1.0,
+    image_shift=2,
   )"
   # lags and priors as the paper [paper]; latent 64 (paper 512), MLPs of 128 (AERRPolicy default
   # 512), decoder filters halved, trunk features 128 (paper-scale 512): [measured] cost above.
@@ -63,6 +64,11 @@ RoombaDock-v0:
   # evaluation rooms after 140-200k steps (shared-CNN baseline 6 of 60). On a fixed 100k-step buffer,
   # 6000 updates of a fresh model: mean error on the black pixels 0.31 plain, 0.24 at 0.5, 0.20 at 1.0
   # (all pixels 0.042, 0.050, 0.081). Live, obs_balance=1.0 docked from 15-20k steps on both seeds.
+  # image_shift: [measured] not in the paper (docs/results/curves_cpu, 2026-12-17): DrQ's random shift
+  # inside AERR, the trunk reading O_t and O_{t+1} shifted by up to 2 px (DrQ's 4 px at 84 px), the
+  # decoder reconstructing the unshifted frame. Two seeds, mean evaluation success over 50-100k 0.30 and
+  # 0.38 against 0.08 without it (one seed, the same settings otherwise); final evaluations at 100k
+  # (50 rooms) 0/50 and 15/50 against 7/50: it learns, and then it is unstable.
   # The trunk, decoder layers and objective are AERRPolicy's image defaults (from 2026-12-15; the
   # sharp-recall ablations, docs/results/recall): four 4x4 stride-2 conv layers, a calibrated
   # image variance, past frames recalled from the lag head as data targets, latent bound 3. The
