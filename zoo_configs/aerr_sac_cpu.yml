@@ -32,7 +32,8 @@ RoombaDock-v0:
     priors=('unconditional', 'forward', 'associative'),
     beta=0.01,
     forward_uses_action=True,
-    critic_trains_encoder=False,
+    critic_trains_encoder=True,
+    critic_encoder_weight=1000.0,
     encoder_net_arch=(128,),
     decoder_net_arch=(128,),
     prior_net_arch=(128,),
@@ -69,6 +70,13 @@ RoombaDock-v0:
   # decoder reconstructing the unshifted frame. Two seeds, mean evaluation success over 50-100k 0.30 and
   # 0.38 against 0.08 without it (one seed, the same settings otherwise); final evaluations at 100k
   # (50 rooms) 0/50 and 15/50 against 7/50: it learns, and then it is unstable.
+  # critic_trains_encoder and critic_encoder_weight: [measured] not in the paper (docs/results/curves_cpu,
+  # 2026-12-17). Under the calibrated likelihood the reconstruction's gradient on the encoder is about
+  # 1000x the critic's (trunk 1.3e3 vs 1.4), so critic_trains_encoder alone hardly changed anything;
+  # scaled by 1000, with image_shift=2, seed 0 docked 41/50 final rooms at 100k (0.82; 35/42 with the
+  # dock out of view at the start) against 0/50 and 15/50 for image_shift alone and 28/50 and 19/50
+  # for DrQ-style SAC. One seed so far; the paper's task-independent representation is
+  # critic_trains_encoder=False.
   # The trunk, decoder layers and objective are AERRPolicy's image defaults (from 2026-12-15; the
   # sharp-recall ablations, docs/results/recall): four 4x4 stride-2 conv layers, a calibrated
   # image variance, past frames recalled from the lag head as data targets, latent bound 3. The
