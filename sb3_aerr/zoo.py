@@ -164,18 +164,22 @@ def convert_aerr_sac_params(params: dict[str, Any]) -> dict[str, Any]:
     :param params: ``trial.params`` of a trial sampled by :func:`sample_aerr_sac_params`
     :return: SAC keyword arguments
     """
+    policy_kwargs: dict[str, Any] = {
+        "latent_dim": params["latent_dim"],
+        "beta": params["beta"],
+        "aerr_learning_rate": params["aerr_learning_rate"],
+        "critic_trains_encoder": params["critic_trains_encoder"],
+        "net_arch": _NET_ARCH[params["net_arch"]],
+    }
+    if not params["critic_trains_encoder"]:
+        # A config's critic_encoder_weight scales the critic's gradient into the encoder, which this trial cuts.
+        policy_kwargs["critic_encoder_weight"] = 1.0
     return {
         "learning_rate": params["learning_rate"],
         "batch_size": 2 ** params["batch_size_pow"],
         "gamma": 1.0 - params["one_minus_gamma"],
         "tau": params["tau"],
-        "policy_kwargs": {
-            "latent_dim": params["latent_dim"],
-            "beta": params["beta"],
-            "aerr_learning_rate": params["aerr_learning_rate"],
-            "critic_trains_encoder": params["critic_trains_encoder"],
-            "net_arch": _NET_ARCH[params["net_arch"]],
-        },
+        "policy_kwargs": policy_kwargs,
     }
 
 

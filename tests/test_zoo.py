@@ -19,7 +19,7 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import envs  # noqa: F401
-from sb3_aerr import SAC, zoo
+from sb3_aerr import SAC, AERRPolicy, zoo
 from sb3_aerr.common.augment import RandomShiftReplayBuffer
 from sb3_aerr.common.callbacks import DockingEvalCallback, DockingStatsCallback
 from sb3_aerr.sac.baseline import SharedCnnSACPolicy
@@ -187,6 +187,22 @@ def test_aerr_sampler_merges_into_policy_kwargs() -> None:
     assert "lags" not in sample_sac_params(study.ask(), 2, 1, {"using_her_replay_buffer": False})["policy_kwargs"]
     # what the sampler produces is a valid aerr_sac configuration
     zoo.validate_hyperparameters("aerr_sac", {**sampled, "policy": "AERRPolicy", "n_timesteps": 1}, "sampled")
+
+
+def test_aerr_sampler_cuts_the_configs_critic_weight_with_the_critics_gradient() -> None:
+    """A config with critic_encoder_weight (the CPU config) stays valid when a trial cuts the critic's gradient."""
+    base = {"policy": "AERRPolicy", "policy_kwargs": "dict(critic_trains_encoder=True, critic_encoder_weight=1000.0)"}
+    params = {"learning_rate": 3e-4, "batch_size_pow": 5, "one_minus_gamma": 0.01, "tau": 0.005, "latent_dim": 64,
+              "beta": 0.01, "aerr_learning_rate": 1e-3, "net_arch": "small"}  # fmt: skip
+    for trains in (False, True):
+        merged = zoo._merge_policy_kwargs(
+            base, zoo.convert_aerr_sac_params({**params, "critic_trains_encoder": trains}), None
+        )
+        assert merged["policy_kwargs"]["critic_encoder_weight"] == (1000.0 if trains else 1.0)
+        AERRPolicy(
+            gym.spaces.Box(-1, 1, (3,), np.float32), gym.spaces.Box(-1, 1, (1,), np.float32), lambda _: 3e-4,
+            **{k: v for k, v in merged["policy_kwargs"].items() if k != "net_arch"},
+        )  # fmt: skip
 
 
 def test_optimize_two_workers_share_one_sqlite_study(tmp_path: Path) -> None:
