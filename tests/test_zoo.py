@@ -438,6 +438,12 @@ def test_curves_train_resume_and_final_eval(tmp_path: Path, capsys: pytest.Captu
     curves.main([*common, "--final-eval", "1", "--final-eval-seed", "6", "--checkpoint", "best"])
     with (tmp_path / "final_eval_best.csv").open() as f:
         assert [e["steps"] for e in csv.DictReader(f)] == ["501"]
+    # Another run's rows already in the file are kept; the run played again replaces its own.
+    with (tmp_path / "final_eval_best.csv").open("a") as f:
+        f.write("sac_shared,1," + ",".join(["0"] * (len(curves.EPISODE_FIELDS) - 2)) + "\n")
+    curves.main([*common, "--final-eval", "2", "--final-eval-seed", "6", "--checkpoint", "best"])
+    with (tmp_path / "final_eval_best.csv").open() as f:
+        assert [(e["seed"], e["episode"]) for e in csv.DictReader(f)] == [("1", "0"), ("0", "0"), ("0", "1")]
 
     with pytest.raises(FileNotFoundError, match="no last checkpoint for aerr_sac seed 0"):
         curves.main(["--methods", "aerr_sac", "--seeds", "0", "--out", str(tmp_path), "--final-eval", "1"])

@@ -368,7 +368,8 @@ def final_evaluation(args: argparse.Namespace) -> Path:
     """
     Play ``args.final_eval`` episodes with each run's last checkpoint (``--checkpoint best``: its
     best one); write ``OUT/final_eval.csv`` (``OUT/final_eval+TAG.csv`` for a variant, so that it does
-    not replace the methods' own; ``..._best.csv`` for the best checkpoints).
+    not replace the methods' own; ``..._best.csv`` for the best checkpoints). Rows of runs not played
+    in this call stay in the file.
     """
     names = [run_name(method, args.tag) for method in args.methods]
     missing = [
@@ -381,7 +382,12 @@ def final_evaluation(args: argparse.Namespace) -> Path:
         raise FileNotFoundError(f"no {args.checkpoint} checkpoint for {', '.join(missing)} under {args.out}")
     suffix = "_best" if args.checkpoint == "best" else ""
     path = args.out / f"{run_name('final_eval', args.tag)}{suffix}.csv"
+    # Rows of other runs already in the file are kept; this call's runs replace their own.
+    evaluated = {(name, str(seed)) for name in names for seed in args.seeds}
     rows: list[dict[str, Any]] = []
+    if path.is_file():
+        with path.open() as f:
+            rows = [r for r in csv.DictReader(f) if (r["method"], r["seed"]) not in evaluated]
     for name in names:
         for seed in args.seeds:
             model, eval_env = load_for_evaluation(
