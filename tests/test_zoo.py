@@ -411,6 +411,11 @@ def test_curves_train_resume_and_final_eval(tmp_path: Path, capsys: pytest.Captu
     rows = curves.load_curves(tmp_path)["sac_shared"][0]
     # 501 counts the dropped first step of episode 2; episode 2 then runs steps 502-1001
     assert [row["steps"] for row in rows] == [501, 1002] and rows[1]["wall_s"] > rows[0]["wall_s"]
+    with (tmp_path / "sac_shared" / "seed0" / "evals.csv").open() as f:  # rewritten on resume, still integers
+        assert [(r["seed"], r["steps"], r["episodes"]) for r in csv.DictReader(f)] == [
+            ("0", "501", "1"),
+            ("0", "1002", "1"),
+        ]
 
     n_folders = len(list((tmp_path / "sac_shared" / "seed0" / "zoo").rglob("RoombaDock-v0_*")))
     curves.main([*common, "--final-eval", "3", "--final-eval-seed", "6"])

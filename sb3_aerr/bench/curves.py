@@ -138,14 +138,22 @@ class Run:
         return int(self.model.num_timesteps)
 
 
+INTEGER_FIELDS = ("seed", "steps", "episodes")
+
+
+def _parse(key: str, value: str) -> Any:
+    if key == "method":
+        return value
+    if value in ("", "nan"):
+        return math.nan
+    return int(float(value)) if key in INTEGER_FIELDS else float(value)
+
+
 def _read_rows(path: Path) -> list[dict[str, Any]]:
     if not path.is_file():
         return []
     with path.open() as f:
-        return [
-            {k: (v if k == "method" else float(v) if v not in ("", "nan") else math.nan) for k, v in row.items()}
-            for row in csv.DictReader(f)
-        ]
+        return [{k: _parse(k, v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
 def _write_rows(path: Path, rows: list[dict[str, Any]], fields: Sequence[str] = tuple(FIELDS)) -> None:
