@@ -73,10 +73,10 @@ RoombaDock-v0:
   # critic_trains_encoder and critic_encoder_weight: [measured] not in the paper (docs/results/curves_cpu,
   # 2026-12-17). Under the calibrated likelihood the reconstruction's gradient on the encoder is about
   # 1000x the critic's (trunk 1.3e3 vs 1.4), so critic_trains_encoder alone hardly changed anything;
-  # scaled by 1000, with image_shift=2, seed 0 docked 41/50 final rooms at 100k (0.82; 35/42 with the
-  # dock out of view at the start) against 0/50 and 15/50 for image_shift alone and 28/50 and 19/50
-  # for DrQ-style SAC. One seed so far; the paper's task-independent representation is
-  # critic_trains_encoder=False.
+  # scaled by 1000, with image_shift=2, seeds 0, 1, 2 docked 41/50, 19/50, 13/50 final rooms at 100k
+  # (0.49 over the three) against 0/50 and 15/50 for image_shift alone and 28/50 and 19/50 for
+  # DrQ-style SAC (0.47): level with DrQ, the best AERR setting measured. The paper's
+  # task-independent representation is critic_trains_encoder=False.
   # The trunk, decoder layers and objective are AERRPolicy's image defaults (from 2026-12-15; the
   # sharp-recall ablations, docs/results/recall): four 4x4 stride-2 conv layers, a calibrated
   # image variance, past frames recalled from the lag head as data targets, latent bound 3. The
