@@ -155,3 +155,37 @@ def test_refresh_run_in_training_and_off_switch():
     before = frozen.replay_buffer.latents.copy()
     frozen.train(gradient_steps=2, batch_size=8)
     np.testing.assert_array_equal(frozen.replay_buffer.latents, before)
+
+
+def test_sweep_rewrites_every_stored_step_as_acting_computes_it():
+    """After a sweep each stored episode holds the acting memory's means from its start: no stale context."""
+    model = frozen_encoder_model()
+    buffer = model.replay_buffer
+    rng = np.random.default_rng(2)
+    buffer.latents[: buffer.size()] = rng.normal(size=buffer.latents[: buffer.size()].shape)  # stale on purpose
+    unwritten = buffer.latents[buffer.size() :].copy()
+    model._sweep_latents(chunk_size=5)  # small chunks: a group of one episode step spans several passes
+    starts = episode_start_rows(buffer, 12)
+    assert len(starts) >= 10
+    for start in starts:
+        expected = recurrent_means(model, start + np.arange(12))
+        np.testing.assert_allclose(buffer.latents[start : start + 12, 0], expected, rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(buffer.latents[buffer.size() :], unwritten)  # rows not stored yet
+
+
+def test_sweep_runs_every_n_updates_and_respects_the_off_switch(monkeypatch):
+    model = frozen_encoder_model()
+    model.policy.refresh_sweep_every = 3
+    calls = []
+    monkeypatch.setattr(model, "_sweep_latents", lambda: calls.append(model._n_updates))
+    n_updates = model._n_updates
+    model.train(gradient_steps=7, batch_size=8)
+    # before the updates numbered 3 and 6 of the run (and 0 is never one)
+    expected = [u for u in range(n_updates, n_updates + 7) if u > 0 and u % 3 == 0]
+    assert len(calls) == len(expected) >= 2
+
+    frozen = frozen_encoder_model(refresh=False)
+    frozen.policy.refresh_sweep_every = 1
+    before = frozen.replay_buffer.latents.copy()
+    frozen.train(gradient_steps=2, batch_size=8)
+    np.testing.assert_array_equal(frozen.replay_buffer.latents, before)

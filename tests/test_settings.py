@@ -219,13 +219,16 @@ def test_a_model_saves_its_resolved_defaults_and_old_image_files_load_as_built(t
     assert validate_conv_layers(again) == validate_conv_layers(LEGACY_IMAGE_DEFAULTS["conv_layers"])
 
 
-def test_refresh_run_trains_saves_and_checks_its_value(tmp_path):
-    model = tiny_image_model(refresh_run=2)
-    assert model.policy.refresh_run == 2
-    model.learn(40)  # 10 updates, each re-encoding up to 2 stored frames before each sampled step
+@pytest.mark.parametrize("name", ["refresh_run", "refresh_sweep_every"])
+def test_refresh_settings_train_save_and_check_their_values(tmp_path, name):
+    # refresh_run=2: each update re-encodes up to 2 stored frames before each sampled step;
+    # refresh_sweep_every=2: a sweep of the whole buffer before every 2nd update
+    model = tiny_image_model(**{name: 2})
+    assert getattr(model.policy, name) == 2
+    model.learn(40)  # 10 updates
     assert np.isfinite(model.replay_buffer.latents).all()
     model.save(tmp_path / "run")
-    assert SAC.load(tmp_path / "run", device="cpu").policy.refresh_run == 2
+    assert getattr(SAC.load(tmp_path / "run", device="cpu").policy, name) == 2
     for bad in (-1, 1.5, True, "2"):
-        with pytest.raises(ValueError, match="refresh_run"):
-            tiny_image_model(refresh_run=bad)
+        with pytest.raises(ValueError, match=name):
+            tiny_image_model(**{name: bad})

@@ -316,6 +316,12 @@ class AERRPolicy(SACPolicy):
         a random crop, :func:`~sb3_aerr.common.augment.random_shift`), while the decoder reconstructs the
         unshifted frames; acting and the memory tools read the frame as it is. 0: no shift. Image
         observations only. Not in the paper
+    :param refresh_sweep_every: Every ``refresh_sweep_every`` updates, re-encode every stored step of
+        the replay buffer with the current encoder, in order of episode step (each step's context from
+        the latents just written before it; no gradient, still no BPTT), and write the ``mu`` back, so
+        that the contexts updates read are what acting would compute today. Between sweeps the
+        paper's refresh goes on. Costs one gradient-free posterior pass (the trunk included) per stored
+        step per sweep. 0: never. Not in the paper
     """
 
     def __init__(
@@ -370,6 +376,7 @@ class AERRPolicy(SACPolicy):
         reward_variance_floor: float = 0.0,
         reward_warmup_steps: int | None = None,
         image_shift: int = 0,
+        refresh_sweep_every: int = 0,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"AERRPolicy needs a continuous Box action space, got {action_space}")
@@ -417,6 +424,7 @@ class AERRPolicy(SACPolicy):
             raise ValueError(f"sac_input must be one of {SAC_INPUTS}, got {sac_input!r}")
         self.sac_input = sac_input
         self.refresh_run = _check_count("refresh_run", refresh_run)
+        self.refresh_sweep_every = _check_count("refresh_sweep_every", refresh_sweep_every)
         self.critic_encoder_weight = _check_weight("critic_encoder_weight", critic_encoder_weight)
         if self.critic_encoder_weight != 1.0 and not critic_trains_encoder:
             raise ValueError(
@@ -522,6 +530,7 @@ class AERRPolicy(SACPolicy):
             obs_lags=obs_lags,
             conv_layers=[list(layer) for layer in conv_layers],
             refresh_run=self.refresh_run,
+            refresh_sweep_every=self.refresh_sweep_every,
             recall_fraction=self.recall_fraction,
             reward_uses_obs=reward_uses_obs,
             reward_variance_floor=self.reward_variance_floor,

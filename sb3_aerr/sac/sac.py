@@ -225,6 +225,9 @@ class SAC(SB3SAC):
         logs: dict[str, list[th.Tensor]] = defaultdict(list)
 
         for gradient_step in range(gradient_steps):
+            update = self._n_updates + gradient_step
+            if policy.refresh_sweep_every and update > 0 and update % policy.refresh_sweep_every == 0:
+                self._sweep_latents()
             rows, env_indices = self.replay_buffer.sample_steps(batch_size)
             if policy.refresh_run > 0:
                 self._refresh_run(rows, env_indices, policy.refresh_run)
@@ -375,6 +378,32 @@ class SAC(SB3SAC):
                     features, inputs.prev_actions, inputs.firsts, inputs.context, inputs.context_mask
                 )  # mu [N, D]
                 self.replay_buffer.write_latents(run_rows, run_envs, latents.cpu().numpy())
+
+    def _sweep_latents(self, chunk_size: int = 1024) -> None:
+        """
+        Re-encode every stored step with the current encoder, in order of episode step, and write each
+        ``mu`` back (the policy's ``refresh_sweep_every``). A step's context lies at smaller episode
+        steps of its own episode, so it is written before the step reads it. Gradient-free.
+
+        :param chunk_size: most steps encoded in one posterior pass
+        """
+        aerr, buffer = self.policy.aerr, self.replay_buffer
+        n_rows = buffer.size()
+        rows = np.repeat(np.arange(n_rows), buffer.n_envs)  # [N], N = rows x envs
+        envs = np.tile(np.arange(buffer.n_envs), n_rows)  # [N]
+        episode_steps = buffer.episode_steps[rows, envs]
+        order = np.argsort(episode_steps, kind="stable")
+        groups = np.split(order, np.flatnonzero(np.diff(episode_steps[order])) + 1)  # one per episode step
+        with th.no_grad():
+            for group in groups:
+                for start in range(0, len(group), chunk_size):
+                    chunk = group[start : start + chunk_size]
+                    inputs = buffer.encoder_inputs(rows[chunk], envs[chunk], env=self._vec_normalize_env)
+                    features = aerr.extract_features(aerr.preprocess(inputs.observations))
+                    latents = aerr.posterior_mean_from_features(
+                        features, inputs.prev_actions, inputs.firsts, inputs.context, inputs.context_mask
+                    )  # mu [n, D]
+                    buffer.write_latents(rows[chunk], envs[chunk], latents.cpu().numpy())
 
     @staticmethod
     def _check_finite(terms: dict[str, th.Tensor]) -> None:

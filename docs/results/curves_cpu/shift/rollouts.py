@@ -6,8 +6,9 @@ Training-style rollouts of a saved RoombaDock agent, frozen or learning, on a fi
     python docs/results/curves_cpu/shift/rollouts.py --model .../model.zip \
         --buffer .../replay_buffer.pkl --seed 555 --steps 9000     # learning on, from its buffer
 
-Both go through SB3's ``collect_rollouts`` (sampled actions, the acting memory) on
-``make_vec_env("RoombaDock-v0", seed=SEED)``, whose resets draw the same rooms in the same order;
+Both go through SB3's ``collect_rollouts`` (sampled actions, the acting memory) on the env of
+``python -m sb3_aerr.play --seed SEED`` (frame-stacked for the baselines), whose resets draw the
+same rooms in the same order;
 they differ only in whether the weights are updated (the model's own ``train_freq`` and
 ``gradient_steps``). Prints the docked (1) / not docked (0) sequence of the episodes played.
 """
@@ -18,9 +19,8 @@ import argparse
 
 import numpy as np
 import torch as th
-from stable_baselines3.common.env_util import make_vec_env
 
-from sb3_aerr import SAC
+from sb3_aerr.play import camera_of, load_agent, make_play_env
 
 
 def main() -> None:
@@ -32,10 +32,8 @@ def main() -> None:
     parser.add_argument("--save", default=None, help="where to save the model after a learning run")
     args = parser.parse_args()
     th.set_num_threads(1)
-    model = SAC.load(args.model, device="cpu")
-    size = model.observation_space.shape[-1]  # type: ignore[index]
-    env = make_vec_env("RoombaDock-v0", n_envs=1, seed=args.seed, env_kwargs=dict(image_size=size))
-    model.set_env(env)
+    model = load_agent(args.model)  # AERR-SAC or a frame-stacked pixel baseline
+    model.set_env(make_play_env(*camera_of(model), seed=args.seed))  # the rooms of `play --seed`
     if args.buffer:
         model.load_replay_buffer(args.buffer)
     else:
