@@ -59,9 +59,8 @@ def main() -> None:
     mu_fresh, action_fresh, q_fresh = encode()
     for run, mu, action, _q in partial:
         distance = ((mu - mu_fresh).norm(dim=1) / (mu_fresh.norm(dim=1) + 1e-8)).mean().item()
-        print(
-            f"run {run}: mu_t {distance:.3f} from fresh, action mean |difference| {(action - action_fresh).abs().mean():.3f}"
-        )
+        gap = (action - action_fresh).abs().mean()
+        print(f"run {run}: mu_t {distance:.3f} from fresh, action mean |difference| {gap:.3f}")
     relative = ((mu_stale - mu_fresh).norm(dim=1) / (mu_fresh.norm(dim=1) + 1e-8)).mean().item()
     print(f"steps {args.batch}, re-encoded run {args.run}")
     print(f"mu_t: relative distance stale vs fresh contexts {relative:.3f} (|mu| {mu_fresh.norm(dim=1).mean():.2f})")
