@@ -44,6 +44,7 @@ RoombaDock-v0:
     aerr_learning_rate=1e-3,
     obs_balance=1.0,
     image_shift=2,
+    refresh_sweep_every=1000,
   )"
   # lags and priors as the paper [paper]; latent 64 (paper 512), MLPs of 128 (AERRPolicy default
   # 512), decoder filters halved, trunk features 128 (paper-scale 512): [measured] cost above.
@@ -77,6 +78,11 @@ RoombaDock-v0:
   # (0.49 over the three) against 0/50 and 15/50 for image_shift alone and 28/50 and 19/50 for
   # DrQ-style SAC (0.47): level with DrQ, the best AERR setting measured. The paper's
   # task-independent representation is critic_trains_encoder=False.
+  # refresh_sweep_every: [measured] not in the paper (docs/results/curves_cpu, 2026-12-17): every 1000
+  # updates every stored step is re-encoded in order of episode step (no gradient), so that updates
+  # read contexts as acting computes them. Seeds 1 and 2 docked 34/50 and 26/50 final rooms at 100k
+  # against 19/50 and 13/50 without it (same rooms; mean evaluation success over 50-100k 0.60 and 0.49
+  # against 0.46 and 0.36); seed 0 not run with it yet. A sweep of a full 100k buffer costs ~13.5 s.
   # The trunk, decoder layers and objective are AERRPolicy's image defaults (from 2026-12-15; the
   # sharp-recall ablations, docs/results/recall): four 4x4 stride-2 conv layers, a calibrated
   # image variance, past frames recalled from the lag head as data targets, latent bound 3. The
