@@ -82,7 +82,7 @@ RoombaDock-v0:
   # updates every stored step is re-encoded in order of episode step (no gradient), so that updates
   # read contexts as acting computes them. Seeds 1 and 2 docked 34/50 and 26/50 final rooms at 100k
   # against 19/50 and 13/50 without it (same rooms; mean evaluation success over 50-100k 0.60 and 0.49
-  # against 0.46 and 0.36); seed 0 not run with it yet. A sweep of a full 100k buffer costs ~13.5 s.
+  # against 0.46 and 0.36); seed 0 run with it only to 30k. A sweep of a full 100k buffer costs ~13.5 s.
   # The trunk, decoder layers and objective are AERRPolicy's image defaults (from 2026-12-15; the
   # sharp-recall ablations, docs/results/recall): four 4x4 stride-2 conv layers, a calibrated
   # image variance, past frames recalled from the lag head as data targets, latent bound 3. The
