@@ -80,9 +80,10 @@ RoombaDock-v0:
   # task-independent representation is critic_trains_encoder=False.
   # refresh_sweep_every: [measured] not in the paper (docs/results/curves_cpu, 2026-12-17): every 1000
   # updates every stored step is re-encoded in order of episode step (no gradient), so that updates
-  # read contexts as acting computes them. Seeds 1 and 2 docked 34/50 and 26/50 final rooms at 100k
-  # against 19/50 and 13/50 without it (same rooms; mean evaluation success over 50-100k 0.60 and 0.49
-  # against 0.46 and 0.36); seed 0 run with it only to 30k. A sweep of a full 100k buffer costs ~13.5 s.
+  # read contexts as acting computes them. Seeds 0, 1, 2 docked 25/50, 34/50, 26/50 final rooms at
+  # 100k against 41/50, 19/50, 13/50 without it (same rooms; 85/150 against 73/150; mean evaluation
+  # success over 50-100k 0.49 against 0.41), and their frozen policies dock as often as learning ones
+  # (without it, 0.31 against 0.72 of a room sequence). A sweep of a full 100k buffer costs ~13.5 s on one thread.
   # The trunk, decoder layers and objective are AERRPolicy's image defaults (from 2026-12-15; the
   # sharp-recall ablations, docs/results/recall): four 4x4 stride-2 conv layers, a calibrated
   # image variance, past frames recalled from the lag head as data targets, latent bound 3. The

@@ -20,6 +20,17 @@ from stable_baselines3.common.logger import configure
 from sb3_aerr import SAC
 
 
+def load_run(model_path: str, buffer_path: str, seed: int) -> SAC:
+    """A run's checkpoint with its replay buffer, on one CPU thread, seeded, logging nowhere."""
+    th.set_num_threads(1)
+    th.manual_seed(seed)
+    np.random.seed(seed)
+    model = SAC.load(model_path, device="cpu")
+    model.load_replay_buffer(buffer_path)
+    model.set_logger(configure(None, []))
+    return model
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--model", required=True)
@@ -29,12 +40,7 @@ def main() -> None:
     parser.add_argument("--critic-encoder-weight", type=float, default=None)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    th.set_num_threads(1)
-    th.manual_seed(args.seed)
-    np.random.seed(args.seed)
-    model = SAC.load(args.model, device="cpu")
-    model.load_replay_buffer(args.buffer)
-    model.set_logger(configure(None, []))
+    model = load_run(args.model, args.buffer, args.seed)
     policy = model.policy
     if args.aerr_lr is not None:
         policy.aerr_learning_rate = args.aerr_lr
