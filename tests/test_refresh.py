@@ -173,6 +173,17 @@ def test_sweep_rewrites_every_stored_step_as_acting_computes_it():
     np.testing.assert_array_equal(buffer.latents[buffer.size() :], unwritten)  # rows not stored yet
 
 
+def test_sweep_order_covers_every_stored_step_once_by_episode_step():
+    """The sweep's groups hold each stored step once, one episode step per group, in increasing order."""
+    buffer = frozen_encoder_model().replay_buffer
+    rows, envs, groups = buffer.steps_by_episode_step()
+    assert len(rows) == buffer.size() * buffer.n_envs
+    np.testing.assert_array_equal(np.sort(np.concatenate(groups)), np.arange(len(rows)))
+    group_steps = [np.unique(buffer.episode_steps[rows[g], envs[g]]) for g in groups]
+    assert all(len(steps) == 1 for steps in group_steps)
+    assert np.all(np.diff([steps[0] for steps in group_steps]) > 0)
+
+
 def test_sweep_runs_every_n_updates_and_respects_the_off_switch(monkeypatch):
     model = frozen_encoder_model()
     model.policy.refresh_sweep_every = 3

@@ -273,6 +273,22 @@ class AERRReplayBuffer(ReplayBuffer):
         keys = np.unique(earlier[stored] * self.n_envs + envs[stored])
         return keys // self.n_envs, keys % self.n_envs
 
+    def steps_by_episode_step(self) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+        """
+        Every stored step, grouped by its step within its episode, in increasing order: a step's
+        context lies in earlier groups (the order of a sweep that re-encodes the buffer).
+
+        :return: rows ``[N]`` and env columns ``[N]`` of all ``N`` stored steps, and one array of
+            indices into them per episode step
+        """
+        n_rows = self.size()
+        rows = np.repeat(np.arange(n_rows), self.n_envs)  # [N], N = rows x envs
+        envs = np.tile(np.arange(self.n_envs), n_rows)  # [N]
+        episode_steps = self.episode_steps[rows, envs]
+        order = np.argsort(episode_steps, kind="stable")
+        groups = np.split(order, np.flatnonzero(np.diff(episode_steps[order])) + 1)  # one per episode step
+        return rows, envs, groups
+
     def encoder_inputs(self, rows: np.ndarray, envs: np.ndarray, env: VecNormalize | None = None) -> AERREncoderInputs:
         """What the posterior reads for the given stored steps: ``O_t``, ``A_{t-1}``, ``first_t`` and ``C_t``."""
         rows, envs = np.asarray(rows, dtype=np.int64), np.asarray(envs, dtype=np.int64)

@@ -388,12 +388,7 @@ class SAC(SB3SAC):
         :param chunk_size: most steps encoded in one posterior pass
         """
         aerr, buffer = self.policy.aerr, self.replay_buffer
-        n_rows = buffer.size()
-        rows = np.repeat(np.arange(n_rows), buffer.n_envs)  # [N], N = rows x envs
-        envs = np.tile(np.arange(buffer.n_envs), n_rows)  # [N]
-        episode_steps = buffer.episode_steps[rows, envs]
-        order = np.argsort(episode_steps, kind="stable")
-        groups = np.split(order, np.flatnonzero(np.diff(episode_steps[order])) + 1)  # one per episode step
+        rows, envs, groups = buffer.steps_by_episode_step()  # [N], [N], one group per episode step
         with th.no_grad():
             for group in groups:
                 for start in range(0, len(group), chunk_size):

@@ -31,12 +31,7 @@ def sweep(model: SAC, features_cache: np.ndarray | None, store_features: bool) -
     not run and the cached features are used. Returns the features computed (when asked) and the time.
     """
     aerr, buffer = model.policy.aerr, model.replay_buffer
-    n_rows = buffer.size()
-    rows = np.repeat(np.arange(n_rows), buffer.n_envs)
-    envs = np.tile(np.arange(buffer.n_envs), n_rows)
-    episode_steps = buffer.episode_steps[rows, envs]
-    order = np.argsort(episode_steps, kind="stable")
-    groups = np.split(order, np.flatnonzero(np.diff(episode_steps[order])) + 1)
+    rows, envs, groups = buffer.steps_by_episode_step()
     stored: np.ndarray | None = None
     start = time.perf_counter()
     with th.no_grad():
