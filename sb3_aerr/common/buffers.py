@@ -52,6 +52,11 @@ class AERRReplayBuffer(ReplayBuffer):
         ``O_{t-k}``, the recall targets of ``AERRPolicy(obs_lags=...)``: the vector parts at every
         such lag, and one frame of each image part a sample, at a lag drawn uniformly among those
         stored in the same episode
+    :param n_steps: length of the n-step return of the TD target (as SB3's ``NStepReplayBuffer``):
+        samples carry ``sum_{i<m} gamma^i R_{t+i}``, ``gamma^m`` and the bootstrap step ``t + m``,
+        where the window of ``m <= n_steps`` steps stops at an episode end and before a step whose
+        successor is not stored yet; 1 is the one-step target
+    :param gamma: discount of the n-step return
     """
 
     observations: dict[str, np.ndarray]  # type: ignore[assignment]
@@ -69,6 +74,8 @@ class AERRReplayBuffer(ReplayBuffer):
         handle_timeout_termination: bool = True,
         refresh_latents: bool = True,
         obs_lags: Sequence[int] = (),
+        n_steps: int = 1,
+        gamma: float = 0.99,
     ) -> None:
         # BaseBuffer's set-up only: ReplayBuffer's would allocate a second observation array.
         BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs=n_envs)
@@ -88,6 +95,11 @@ class AERRReplayBuffer(ReplayBuffer):
                 f"buffer_size={buffer_size} gives {self.buffer_size} rows for n_envs={n_envs}: too small for the "
                 f"longest lag {max_lag}; it needs at least {(max_lag + 2) * n_envs}"
             )
+        if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
+            raise ValueError(f"n_steps must be an integer >= 1, got {n_steps!r}")
+        if not 0.0 <= float(gamma) <= 1.0:
+            raise ValueError(f"gamma must be in [0, 1], got {gamma!r}")
+        self.n_steps, self.gamma = int(n_steps), float(gamma)
         self.latent_dim = latent_dim
         self.optimize_memory_usage = False  # observations are always stored once
         self.handle_timeout_termination = True
@@ -121,6 +133,8 @@ class AERRReplayBuffer(ReplayBuffer):
         # Buffers pickled before image recall: their obs_lags were vector parts only.
         state.setdefault("_recall_images", ())
         state.setdefault("_recall_vectors", bool(state.get("obs_lags", ())))
+        state.setdefault("n_steps", 1)  # buffers pickled before n-step returns
+        state.setdefault("gamma", 0.99)
         self.__dict__.update(state)
 
     # --- writing ----------------------------------------------------------------------
@@ -289,6 +303,30 @@ class AERRReplayBuffer(ReplayBuffer):
         groups = np.split(order, np.flatnonzero(np.diff(episode_steps[order])) + 1)  # one per episode step
         return rows, envs, groups
 
+    def n_step_lengths(self, rows: np.ndarray, envs: np.ndarray) -> np.ndarray:
+        """
+        Length ``m`` of each step's n-step window ``t, ..., t + m - 1``: up to ``n_steps`` steps of
+        its episode, stopping after an episode end and before a step that is not stored or whose
+        successor is not stored yet. The given steps must have a stored successor.
+
+        :param rows: rows of ``t`` ``[B]``
+        :param envs: env columns ``[B]``
+        :return: ``m`` ``[B]``, in ``[1, n_steps]``
+        """
+        rows, envs = np.asarray(rows, dtype=np.int64), np.asarray(envs, dtype=np.int64)
+        lengths = np.ones(len(rows), dtype=np.int64)
+        open_ = np.ones(len(rows), dtype=bool)
+        for i in range(1, self.n_steps):
+            previous, current = (rows + i - 1) % self.buffer_size, (rows + i) % self.buffer_size
+            open_ &= (
+                ~self.episode_ends[previous, envs]
+                & (self.row_counter[current] == self.row_counter[rows] + i)
+                & (self.episode_ids[current, envs] == self.episode_ids[rows, envs])
+                & self._has_successor(current, envs)
+            )
+            lengths += open_
+        return lengths
+
     def encoder_inputs(self, rows: np.ndarray, envs: np.ndarray, env: VecNormalize | None = None) -> AERREncoderInputs:
         """What the posterior reads for the given stored steps: ``O_t``, ``A_{t-1}``, ``first_t`` and ``C_t``."""
         rows, envs = np.asarray(rows, dtype=np.int64), np.asarray(envs, dtype=np.int64)
@@ -404,7 +442,34 @@ class AERRReplayBuffer(ReplayBuffer):
         next_obs = self._normalize_obs(self.next_observations_at(rows, envs), env)
         firsts = (self.episode_steps[rows, envs] == 0).astype(np.float32)
         ages = (self.n_adds - 1 - self.latent_written_at[rows, envs]).astype(np.float32)
-        rewards = self._normalize_reward(self.rewards[rows, envs].reshape(-1, 1), env)
+        rewards = np.asarray(self._normalize_reward(self.rewards[rows, envs].reshape(-1, 1), env), dtype=np.float32)
+        rewards_t = self.to_torch(rewards)
+        dones = self.to_torch(self.terminated[rows, envs].astype(np.float32).reshape(-1, 1))
+        next_obs_t = self._obs_to_torch(next_obs)
+        next_context_t = self.to_torch(next_context)
+        next_mask_t = self.to_torch(next_mask.astype(np.float32))
+        actions = self.to_torch(self.actions[rows, envs])
+        next_in_buffer = ~self.episode_ends[rows, envs]
+        if self.n_steps == 1:  # the bootstrap step is t + 1: the one-step fields
+            returns, boot_dones, boot_obs, boot_prev_actions = rewards_t, dones, next_obs_t, actions
+            boot_context, boot_mask, boot_in_buffer = next_context_t, next_mask_t, next_in_buffer
+            lengths = np.ones(len(rows), dtype=np.int64)
+        else:
+            lengths = self.n_step_lengths(rows, envs)  # m [B]
+            window = (rows[:, None] + np.arange(self.n_steps)[None, :]) % self.buffer_size  # [B, n]
+            in_window = np.arange(self.n_steps)[None, :] < lengths[:, None]  # [B, n]
+            window_rewards = np.asarray(self._normalize_reward(self.rewards[window, envs[:, None]], env))  # [B, n]
+            weights = (self.gamma ** np.arange(self.n_steps))[None, :] * in_window  # [B, n]
+            returns = self.to_torch((window_rewards * weights).sum(1, keepdims=True).astype(np.float32))
+            last = (rows + lengths - 1) % self.buffer_size  # the window's last step s - 1 [B]
+            boot_dones = self.to_torch(self.terminated[last, envs].astype(np.float32).reshape(-1, 1))
+            boot_obs = self._obs_to_torch(self._normalize_obs(self.next_observations_at(last, envs), env))
+            boot_prev_actions = self.to_torch(self.actions[last, envs])
+            context_s, mask_s, _ = self.context(last, envs, 1)
+            boot_context, boot_mask = self.to_torch(context_s), self.to_torch(mask_s.astype(np.float32))
+            boot_in_buffer = ~self.episode_ends[last, envs]
+        discounts = self.to_torch((self.gamma**lengths).astype(np.float32).reshape(-1, 1))
+        fresh = self.to_torch((self.lags[None, :] == lengths[:, None]).astype(np.float32))  # [B, L]
         return AERRReplayBufferSamples(
             observations=self._obs_to_torch(obs),
             prev_actions=self.to_torch(self.prev_actions[rows, envs]),
@@ -413,21 +478,31 @@ class AERRReplayBuffer(ReplayBuffer):
             context_mask=self.to_torch(mask.astype(np.float32)),
             context_known=self.to_torch(known.astype(np.float32)),
             latents=self.to_torch(self.latents[rows, envs]),
-            actions=self.to_torch(self.actions[rows, envs]),
-            rewards=self.to_torch(np.asarray(rewards, dtype=np.float32)),
-            dones=self.to_torch(self.terminated[rows, envs].astype(np.float32).reshape(-1, 1)),
-            next_observations=self._obs_to_torch(next_obs),
-            next_context=self.to_torch(next_context),
-            next_context_mask=self.to_torch(next_mask.astype(np.float32)),
+            actions=actions,
+            rewards=rewards_t,
+            dones=dones,
+            next_observations=next_obs_t,
+            next_context=next_context_t,
+            next_context_mask=next_mask_t,
             latent_ages=self.to_torch(ages),
             positions=rows,
             env_indices=envs,
-            next_in_buffer=~self.episode_ends[rows, envs],
+            next_in_buffer=next_in_buffer,
             past_observations=past_obs,
             past_observations_known=past_known,
             past_images=past_images,
             past_image_lags=past_image_lags,
             past_images_known=past_images_known,
+            returns=returns,
+            discounts=discounts,
+            bootstrap_dones=boot_dones,
+            bootstrap_observations=boot_obs,
+            bootstrap_prev_actions=boot_prev_actions,
+            bootstrap_context=boot_context,
+            bootstrap_context_mask=boot_mask,
+            bootstrap_fresh=fresh,
+            bootstrap_positions=(rows + lengths) % self.buffer_size,
+            bootstrap_in_buffer=boot_in_buffer,
         )
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> AERRReplayBufferSamples:  # type: ignore[override]
@@ -442,20 +517,25 @@ class AERRReplayBuffer(ReplayBuffer):
     # --- refresh ----------------------------------------------------------------------
     def update_latents(self, samples: AERRReplayBufferSamples, latents: np.ndarray, next_latents: np.ndarray) -> None:
         """
-        Write the recomputed ``mu_t`` back at ``t``, and ``mu_{t+1}`` at ``t + 1`` where that
-        step is stored (not after an episode end). Where a slot is both a sampled ``t`` and
-        another sample's ``t + 1``, the ``mu_{t+1}`` write (made with the fresher context) wins.
+        Write the recomputed ``mu_t`` back at ``t``, and the bootstrap step's ``mu_s`` at ``s``
+        (``t + 1`` with one-step targets, ``t + m`` with n-step ones) where that step is stored
+        (not after an episode end). Where a slot is both a sampled ``t`` and another sample's
+        ``s``, the ``mu_s`` write (made with the fresher context) wins.
 
         :param samples: the batch the latents were computed for
         :param latents: ``mu_t`` ``[B, D]``, finite
-        :param next_latents: ``mu_{t+1}`` ``[B, D]``, finite
+        :param next_latents: ``mu_s`` ``[B, D]``, finite
         """
         # Both are checked before either is written, so a refused call leaves the buffer as it was.
         latents = self._checked_latents(latents, len(samples.positions))
         next_latents = self._checked_latents(next_latents, len(samples.positions))
-        rows, envs, has_next = samples.positions, samples.env_indices, samples.next_in_buffer
+        rows, envs = samples.positions, samples.env_indices
+        if samples.bootstrap_positions is None or samples.bootstrap_in_buffer is None:  # no bootstrap fields
+            next_rows, has_next = (rows + 1) % self.buffer_size, samples.next_in_buffer
+        else:
+            next_rows, has_next = samples.bootstrap_positions, samples.bootstrap_in_buffer
         self._store_latents(rows, envs, latents)
-        self._store_latents((rows[has_next] + 1) % self.buffer_size, envs[has_next], next_latents[has_next])
+        self._store_latents(next_rows[has_next], envs[has_next], next_latents[has_next])
 
     def mean_latent_age(self) -> float:
         """Mean number of env steps since each stored latent was written, over the whole buffer."""

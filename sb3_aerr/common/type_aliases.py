@@ -50,6 +50,19 @@ class AERRReplayBufferSamples(NamedTuple):
     past_images: dict[str, th.Tensor] | None = None
     past_image_lags: th.Tensor | None = None  # position of the drawn k in obs_lags (long) [B]
     past_images_known: th.Tensor | None = None  # 1 where a past frame was drawn          [B]
+    # The TD target's bootstrap step s = t + m, m = the n-step window's length in [1, n_steps] (the
+    # window stops at an episode end and before a step whose successor is not stored yet). With
+    # n_steps=1 these are the one-step fields above: s = t + 1, the return R_t, discount gamma.
+    returns: th.Tensor | None = None  # sum_{i<m} gamma^i R_{t+i}                          [B, 1]
+    discounts: th.Tensor | None = None  # gamma^m                                          [B, 1]
+    bootstrap_dones: th.Tensor | None = None  # the window ends in a termination          [B, 1]
+    bootstrap_observations: TensorObs | None = None  # O_s (a terminal observation at an episode end)
+    bootstrap_prev_actions: th.Tensor | None = None  # A_{s-1}                             [B, A]
+    bootstrap_context: th.Tensor | None = None  # C_s from stored latents                 [B, L, D]
+    bootstrap_context_mask: th.Tensor | None = None  # [B, L]
+    bootstrap_fresh: th.Tensor | None = None  # 1 at the lag k = m, whose Z_{s-k} is Z_t  [B, L]
+    bootstrap_positions: np.ndarray | None = None  # buffer rows of s                      [B]
+    bootstrap_in_buffer: np.ndarray | None = None  # True where s is a stored step         [B]
 
 
 class AERREncoderInputs(NamedTuple):

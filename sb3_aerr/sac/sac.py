@@ -1,5 +1,6 @@
 """SAC with an AERR memory: the agent acts on, and learns from, a latent that needs no BPTT."""
 
+import warnings
 from collections import defaultdict
 from typing import Any, ClassVar, TypeVar
 
@@ -68,6 +69,8 @@ class SAC(SB3SAC):
     the paper's baseline :class:`~sb3_aerr.sac.baseline.SharedCnnSACPolicy` (alias
     ``"SharedCnnPolicy"``: one CNN trained by the critic, detached for the actor), it is
     stock SAC. All constructor parameters are SB3's SAC's; AERR settings go in ``policy_kwargs``.
+    ``n_steps > 1`` gives n-step TD targets with AERR too: the AERR buffer sums the rewards of the
+    window and the bootstrap latent is encoded at its end (one trunk pass, as with one-step targets).
 
     Papers: "Auto-Encoding Recurrent Representations" (AERR) and Haarnoja et al., 2018 (SAC,
     https://arxiv.org/abs/1801.01290).
@@ -135,15 +138,26 @@ class SAC(SB3SAC):
                 raise ValueError(
                     f"AERRPolicy needs an AERRReplayBuffer, got replay_buffer_class={self.replay_buffer_class}"
                 )
-            if self.n_steps != 1:
-                raise ValueError(f"AERR-SAC does not support n-step returns, got n_steps={self.n_steps}")
+            if isinstance(self.n_steps, bool) or not isinstance(self.n_steps, (int, np.integer)) or self.n_steps < 1:
+                raise ValueError(f"n_steps must be an integer >= 1, got {self.n_steps!r}")
             buffer_kwargs: dict[str, Any] = {"latent_dim": latent_dim, "lags": lags, "obs_lags": obs_lags}
             for key, value in buffer_kwargs.items():
                 given = self.replay_buffer_kwargs.get(key, value)
                 if tuple(np.atleast_1d(given)) != tuple(np.atleast_1d(value)):
                     raise ValueError(f"replay_buffer_kwargs[{key!r}]={given!r} differs from the policy's {value!r}")
+            # n-step returns (SB3's n_steps): the buffer computes them, with the algorithm's gamma.
+            for key, value in (("n_steps", int(self.n_steps)), ("gamma", float(self.gamma))):
+                given = self.replay_buffer_kwargs.get(key, value)
+                if given != value:
+                    raise ValueError(
+                        f"replay_buffer_kwargs[{key!r}]={given!r} differs from the algorithm's {key}={value!r}"
+                    )
+                buffer_kwargs[key] = value
             self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, **buffer_kwargs}
-        super()._setup_model()
+        with warnings.catch_warnings():
+            if self.uses_aerr:  # SB3 warns that n_steps is ignored with a custom buffer: the AERR buffer has it
+                warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored", category=UserWarning)
+            super()._setup_model()
         self._rollout_memory: AERRMemory | None = None
 
     def _setup_learn(
@@ -161,6 +175,13 @@ class SAC(SB3SAC):
             self._rollout_memory = self.policy.initial_memory(self.n_envs)
             self.replay_buffer.start_new_episodes()
         return result
+
+    def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:
+        super().load_replay_buffer(path, truncate_last_traj)
+        if self.uses_aerr and isinstance(self.replay_buffer, AERRReplayBuffer):
+            # The buffer stores one-step rewards and forms n-step returns when sampled: it takes the
+            # algorithm's n_steps and gamma (a buffer pickled before n-step returns has 1 and 0.99).
+            self.replay_buffer.n_steps, self.replay_buffer.gamma = int(self.n_steps), float(self.gamma)
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_rollout_memory"]
@@ -280,13 +301,20 @@ class SAC(SB3SAC):
             )
             latents = out.posterior.mean  # mu_t with the current encoder [B, D]
 
-            # 2. The next latent mu_{t+1} = q(O_{t+1}, A_t, C_{t+1}), whose lag 1 is the fresh mu_t.
+            # 2. The bootstrap latent mu_s = q(O_s, A_{s-1}, C_s), s = t + m (m = 1 with one-step targets),
+            #    C_s from stored latents except its lag k = m, Z_t, which is the fresh mu_t.
+            assert data.bootstrap_observations is not None and data.bootstrap_context is not None
+            assert data.bootstrap_fresh is not None and data.bootstrap_context_mask is not None
+            assert data.bootstrap_prev_actions is not None and data.returns is not None
+            assert data.discounts is not None and data.bootstrap_dones is not None
             with th.no_grad():
-                next_context = th.cat([latents.detach().unsqueeze(1), data.next_context[:, 1:]], dim=1)  # [B, L, D]
+                fresh = data.bootstrap_fresh.unsqueeze(-1)  # [B, L, 1]
+                next_context = fresh * latents.detach().unsqueeze(1) + (1 - fresh) * data.bootstrap_context  # [B, L, D]
                 not_first = th.zeros_like(data.firsts)
-                next_features = aerr.extract_features(aerr.augment(next_parts))  # shifted as O_t is (DrQ)
+                boot_parts = next_parts if self.n_steps == 1 else aerr.preprocess(data.bootstrap_observations)
+                next_features = aerr.extract_features(aerr.augment(boot_parts))  # shifted as O_t is (DrQ)
                 next_latents = aerr.posterior_from_features(
-                    next_features, data.actions, not_first, next_context, data.next_context_mask
+                    next_features, data.bootstrap_prev_actions, not_first, next_context, data.bootstrap_context_mask
                 ).mean
                 next_input = policy.actor_input(next_latents, next_features)
                 stale = (data.latents - latents).norm(dim=1) / (latents.norm(dim=1) + 1e-8)
@@ -316,7 +344,7 @@ class SAC(SB3SAC):
                 next_actions, next_log_prob = self.actor.action_log_prob(next_input)
                 next_q = th.cat(self.critic_target(next_input, next_actions), dim=1).min(dim=1, keepdim=True)[0]
                 next_q = next_q - ent_coef * next_log_prob.reshape(-1, 1)
-                target_q = data.rewards + (1 - data.dones) * self.gamma * next_q
+                target_q = data.returns + (1 - data.bootstrap_dones) * data.discounts * next_q
             critic_loss = sac_critic_loss(self.critic(critic_latents, data.actions), target_q)
 
             self._check_finite({**{f"aerr/{k}": v for k, v in terms.items()}, "train/critic_loss": critic_loss})
