@@ -640,9 +640,13 @@ class AERRModel(nn.Module):
             for key, value in parts.items()
         }
 
+    def trunk_input(self, parts: dict[str, th.Tensor]) -> TensorObs:
+        """What the trunk reads of the preprocessed observation parts: the dict, or its one part."""
+        return parts if isinstance(self.observation_space, spaces.Dict) else parts[OBS_KEY]
+
     def extract_features(self, parts: dict[str, th.Tensor]) -> th.Tensor:
         """Trunk features of the preprocessed observation parts ``[B, F]``."""
-        trunk_input = parts if isinstance(self.observation_space, spaces.Dict) else parts[OBS_KEY]
+        trunk_input = self.trunk_input(parts)
         conv_dtype = self.conv_dtype if self.training else "float32"
         if not self.image_keys or conv_dtype == "float32":
             return self.trunk(trunk_input)

@@ -1,8 +1,9 @@
 """Policies of AERR-SAC: SAC's actor and critic on the latent of a recurrent conditional VAE."""
 
+import copy
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch as th
@@ -21,6 +22,7 @@ from sb3_aerr.common.torch_layers import (
     PRIOR_NAMES,
     AERRCnnExtractor,
     AERRModel,
+    GaussianHead,
     LatentExtractor,
     observation_parts,
     validate_aerr_config,
@@ -322,6 +324,12 @@ class AERRPolicy(SACPolicy):
         that the contexts updates read are what acting would compute today. Between sweeps the
         paper's refresh goes on. Costs one gradient-free posterior pass (the trunk included) per stored
         step per sweep. 0: never. Not in the paper
+    :param target_encoder_tau: With a value in (0, 1], a Polyak-averaged copy of the trunk and the
+        posterior (SAC-AE's and DrQ's target encoder) encodes the bootstrap step's latent that the target
+        critic reads in the TD target, updated with this coefficient whenever the target critic is;
+        the next action, the refresh and acting keep the current encoder. It costs one more
+        gradient-free trunk pass on the batch per update. SAC-AE uses 0.05, DrQ 0.01. 0: the TD target
+        reads the current encoder. Not in the paper
     """
 
     def __init__(
@@ -377,6 +385,7 @@ class AERRPolicy(SACPolicy):
         reward_warmup_steps: int | None = None,
         image_shift: int = 0,
         refresh_sweep_every: int = 0,
+        target_encoder_tau: float = 0.0,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"AERRPolicy needs a continuous Box action space, got {action_space}")
@@ -425,6 +434,13 @@ class AERRPolicy(SACPolicy):
         self.sac_input = sac_input
         self.refresh_run = _check_count("refresh_run", refresh_run)
         self.refresh_sweep_every = _check_count("refresh_sweep_every", refresh_sweep_every)
+        if (
+            isinstance(target_encoder_tau, bool)
+            or not isinstance(target_encoder_tau, (int, float, np.integer, np.floating))
+            or not 0 <= target_encoder_tau <= 1
+        ):
+            raise ValueError(f"target_encoder_tau must be a number in [0, 1], got {target_encoder_tau!r}")
+        self.target_encoder_tau = float(target_encoder_tau)
         self.critic_encoder_weight = _check_weight("critic_encoder_weight", critic_encoder_weight)
         if self.critic_encoder_weight != 1.0 and not critic_trains_encoder:
             raise ValueError(
@@ -531,6 +547,7 @@ class AERRPolicy(SACPolicy):
             conv_layers=[list(layer) for layer in conv_layers],
             refresh_run=self.refresh_run,
             refresh_sweep_every=self.refresh_sweep_every,
+            target_encoder_tau=self.target_encoder_tau,
             recall_fraction=self.recall_fraction,
             reward_uses_obs=reward_uses_obs,
             reward_variance_floor=self.reward_variance_floor,
@@ -566,6 +583,14 @@ class AERRPolicy(SACPolicy):
             reward_uses_obs=reward_uses_obs,
             image_shift=image_shift,
         )
+        # The target encoder, q_target(Z_s | O_s, A_{s-1}, C_s): a Polyak average of the trunk and posterior.
+        self.target_encoder: nn.ModuleDict | None = None
+        if self.target_encoder_tau > 0:
+            self.target_encoder = nn.ModuleDict(
+                {"trunk": copy.deepcopy(self.aerr.trunk), "posterior": copy.deepcopy(self.aerr.posterior)}
+            )
+            self.target_encoder.requires_grad_(False)
+            self.target_encoder.train(False)
         lr = aerr_learning_rate if aerr_learning_rate is not None else lr_schedule(1)
         self.aerr_optimizer = self.optimizer_class(self.aerr.parameters(), lr=lr, **self.optimizer_kwargs)  # type: ignore[call-arg]
 
@@ -591,6 +616,32 @@ class AERRPolicy(SACPolicy):
             return  # predict() calls this every step; walking every submodule cost 0.9 ms of a 2.2 ms step
         super().set_training_mode(mode)
         self.aerr.train(mode)
+        if self.target_encoder is not None:
+            self.target_encoder.train(False)
+
+    def online_encoder_parameters(self) -> list[nn.Parameter]:
+        """The parameters that :attr:`target_encoder` averages, in its order: the trunk's, then the posterior's."""
+        return [*self.aerr.trunk.parameters(), *self.aerr.posterior.parameters()]
+
+    def target_latents(
+        self,
+        parts: dict[str, th.Tensor],
+        prev_actions: th.Tensor,
+        firsts: th.Tensor,
+        context: th.Tensor,
+        context_mask: th.Tensor,
+    ) -> th.Tensor:
+        """
+        What the target critic reads of a step, from the target encoder (``target_encoder_tau > 0``).
+
+        :param parts: the preprocessed (and augmented) observation parts of the step
+        :return: :meth:`actor_input` of the target encoder's ``mu`` ``[B, sac_dim]``
+        """
+        assert self.target_encoder is not None, "target_latents needs target_encoder_tau > 0"
+        features = self.target_encoder["trunk"](self.aerr.trunk_input(parts))
+        inputs = self.aerr._posterior_inputs(features, prev_actions, firsts, context, context_mask)
+        posterior = cast(GaussianHead, self.target_encoder["posterior"])
+        return self.actor_input(posterior.mean(inputs), features)
 
     # --- recurrent acting -------------------------------------------------------------
     @property

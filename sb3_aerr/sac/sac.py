@@ -312,11 +312,20 @@ class SAC(SB3SAC):
                 next_context = fresh * latents.detach().unsqueeze(1) + (1 - fresh) * data.bootstrap_context  # [B, L, D]
                 not_first = th.zeros_like(data.firsts)
                 boot_parts = next_parts if self.n_steps == 1 else aerr.preprocess(data.bootstrap_observations)
-                next_features = aerr.extract_features(aerr.augment(boot_parts))  # shifted as O_t is (DrQ)
+                boot_parts = aerr.augment(boot_parts)  # shifted as O_t is (DrQ)
+                next_features = aerr.extract_features(boot_parts)
                 next_latents = aerr.posterior_from_features(
                     next_features, data.bootstrap_prev_actions, not_first, next_context, data.bootstrap_context_mask
                 ).mean
                 next_input = policy.actor_input(next_latents, next_features)
+                # What the target critic reads: the same step through the target encoder, if there is one.
+                target_input = (
+                    next_input
+                    if policy.target_encoder is None
+                    else policy.target_latents(
+                        boot_parts, data.bootstrap_prev_actions, not_first, next_context, data.bootstrap_context_mask
+                    )
+                )
                 stale = (data.latents - latents).norm(dim=1) / (latents.norm(dim=1) + 1e-8)
 
             # 3. SAC on the latent. The actor never trains the encoder; the critic only if asked.
@@ -342,7 +351,7 @@ class SAC(SB3SAC):
                 ent_coef = self.ent_coef_tensor
             with th.no_grad():
                 next_actions, next_log_prob = self.actor.action_log_prob(next_input)
-                next_q = th.cat(self.critic_target(next_input, next_actions), dim=1).min(dim=1, keepdim=True)[0]
+                next_q = th.cat(self.critic_target(target_input, next_actions), dim=1).min(dim=1, keepdim=True)[0]
                 next_q = next_q - ent_coef * next_log_prob.reshape(-1, 1)
                 target_q = data.returns + (1 - data.bootstrap_dones) * data.discounts * next_q
             critic_loss = sac_critic_loss(self.critic(critic_latents, data.actions), target_q)
@@ -363,6 +372,12 @@ class SAC(SB3SAC):
             if gradient_step % self.target_update_interval == 0:
                 polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
                 polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+                if policy.target_encoder is not None:
+                    polyak_update(
+                        policy.online_encoder_parameters(),
+                        policy.target_encoder.parameters(),
+                        policy.target_encoder_tau,
+                    )
 
             # 4. Refresh: the buffer gets the recomputed mu_t at t and mu_{t+1} at t + 1.
             self.replay_buffer.update_latents(data, latents.detach().cpu().numpy(), next_latents.cpu().numpy())
