@@ -7,7 +7,7 @@ from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack
 
-from sb3_aerr.common.augment import RandomShiftReplayBuffer, random_shift
+from sb3_aerr.common.augment import RandomShiftNStepReplayBuffer, RandomShiftReplayBuffer, random_shift
 from sb3_aerr.sac.baseline import SharedCnnSACPolicy
 from tests.test_baseline import TINY, TinyImageEnv
 from tests.test_recall_targets import image_recall_model
@@ -97,6 +97,26 @@ def test_buffer_rejects_bad_input() -> None:
         RandomShiftReplayBuffer(8, IMAGE_SPACE, ACTION_SPACE, pad=-2)
     with pytest.raises(ValueError, match="too large"):
         RandomShiftReplayBuffer(8, IMAGE_SPACE, ACTION_SPACE, pad=5)
+
+
+def test_n_step_buffer_shifts_samples_and_sums_rewards() -> None:
+    buffer = RandomShiftNStepReplayBuffer(32, IMAGE_SPACE, ACTION_SPACE, device="cpu", pad=2, n_steps=3, gamma=0.5)
+    rng = np.random.default_rng(2)
+    stored = []
+    for k in range(10):
+        obs = rng.integers(0, 256, (1, *IMAGE_SPACE.shape), dtype=np.uint8)
+        next_obs = rng.integers(0, 256, (1, *IMAGE_SPACE.shape), dtype=np.uint8)
+        done = np.array([k == 4])  # an episode of 5 steps, then one still running
+        buffer.add(obs, next_obs, np.zeros((1, 2), np.float32), np.array([k + 1.0]), done, [{}])
+        stored.append(obs[0])
+    th.manual_seed(0)
+    data = buffer._get_samples(np.array([0, 3, 6]))
+    # k = 0: 1 + 0.5 * 2 + 0.25 * 3; k = 3: 4 + 0.5 * 5, ended by the termination at k = 4; k = 6: 7 + 4 + 2.25
+    np.testing.assert_allclose(data.rewards[:, 0].numpy(), [2.75, 6.5, 13.25])
+    np.testing.assert_allclose(data.discounts[:, 0].numpy(), [0.125, 0.25, 0.125])
+    np.testing.assert_array_equal(data.dones[:, 0].numpy(), [0, 1, 0])
+    for i, k in enumerate((0, 3, 6)):
+        _offset_of(stored[k], data.observations[i].numpy(), 2)  # asserts: a shifted copy of the stored frame
 
 
 def test_stock_sac_trains_on_shifted_stacked_frames() -> None:

@@ -20,7 +20,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import envs  # noqa: F401
 from sb3_aerr import SAC, AERRPolicy, zoo
-from sb3_aerr.common.augment import RandomShiftReplayBuffer
+from sb3_aerr.common.augment import RandomShiftNStepReplayBuffer, RandomShiftReplayBuffer
 from sb3_aerr.common.callbacks import DockingEvalCallback, DockingStatsCallback
 from sb3_aerr.sac.baseline import SharedCnnSACPolicy
 
@@ -470,6 +470,25 @@ def test_curves_drq_trains_on_shifted_stacked_frames(tmp_path: Path) -> None:
     assert model.num_timesteps > 100 and model._n_updates > 0  # it trained, on sampled (shifted) batches
     model.load_replay_buffer(path.with_name("replay_buffer.pkl"))
     assert isinstance(model.replay_buffer, RandomShiftReplayBuffer) and model.replay_buffer.pad == 2
+
+
+def test_curves_drq_with_n_step_returns(tmp_path: Path) -> None:
+    from sb3_aerr.bench import curves
+
+    params = [
+        "learning_starts:100",
+        "replay_buffer_class:'sb3_aerr.common.augment.RandomShiftNStepReplayBuffer'",
+        "replay_buffer_kwargs:dict(pad=2, n_steps=3, gamma=0.99)",
+    ]
+    common = ["--methods", "sac_drq", "--seeds", "0", "--eval-episodes", "1", "--out", str(tmp_path)]
+    curves.main([*common, "--steps", "300", "--eval-freq", "300", "--tag", "n3", "--params", *params])
+    path = curves.checkpoint_path(tmp_path, "sac_drq+n3", 0)
+    model = curves.rl_zoo3.utils.ALGOS["sac_shared"].load(path)
+    assert model._n_updates > 0
+    model.load_replay_buffer(path.with_name("replay_buffer.pkl"))
+    buffer = model.replay_buffer
+    assert isinstance(buffer, RandomShiftNStepReplayBuffer) and (buffer.pad, buffer.n_steps) == (2, 3)
+    assert buffer.sample(16).discounts is not None
 
 
 def test_curves_variant_trains_beside_its_method(tmp_path: Path) -> None:

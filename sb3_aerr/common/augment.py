@@ -18,17 +18,22 @@ trains on shifted images with its unchanged ``train()``:
 
     model = SAC(SharedCnnSACPolicy, env, replay_buffer_class=RandomShiftReplayBuffer,
                 replay_buffer_kwargs=dict(pad=4))
+
+:class:`RandomShiftNStepReplayBuffer` does the same over SB3's ``NStepReplayBuffer`` (DrQ-v2's
+3-step returns): ``replay_buffer_kwargs=dict(pad=4, n_steps=3, gamma=0.99)``.
 """
+
+from typing import Any
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.preprocessing import is_image_space, is_image_space_channels_first
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
-__all__ = ["RandomShiftReplayBuffer", "check_pad", "random_shift"]
+__all__ = ["RandomShiftNStepReplayBuffer", "RandomShiftReplayBuffer", "check_pad", "random_shift"]
 
 
 def check_pad(pad: object, name: str = "pad") -> None:
@@ -86,6 +91,7 @@ class RandomShiftReplayBuffer(ReplayBuffer):
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
         pad: int = 4,
+        **kwargs: Any,
     ) -> None:
         is_image = isinstance(observation_space, spaces.Box) and is_image_space(observation_space, check_channels=False)
         if not (is_image and is_image_space_channels_first(observation_space)):  # type: ignore[arg-type]
@@ -108,6 +114,7 @@ class RandomShiftReplayBuffer(ReplayBuffer):
             n_envs=n_envs,
             optimize_memory_usage=optimize_memory_usage,
             handle_timeout_termination=handle_timeout_termination,
+            **kwargs,
         )
         self.pad = int(pad)
 
@@ -117,3 +124,14 @@ class RandomShiftReplayBuffer(ReplayBuffer):
             observations=random_shift(data.observations, self.pad),
             next_observations=random_shift(data.next_observations, self.pad),
         )
+
+
+class RandomShiftNStepReplayBuffer(RandomShiftReplayBuffer, NStepReplayBuffer):
+    """
+    :class:`RandomShiftReplayBuffer` over SB3's ``NStepReplayBuffer``: n-step returns (their
+    ``discounts`` read by SB3's ``SAC.train``) and randomly shifted images, as DrQ-v2 trains.
+
+    Same parameters as :class:`RandomShiftReplayBuffer`, and ``n_steps`` and ``gamma`` as SB3's
+    ``NStepReplayBuffer`` (give them in ``replay_buffer_kwargs``: SB3 sets up n-step returns by
+    itself only without a custom buffer class).
+    """
