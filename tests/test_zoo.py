@@ -77,7 +77,9 @@ def test_every_config_parses_and_builds(name: str, env_id: str, tmp_path: Path) 
         raw = yaml.safe_load((CONFIGS / name).read_text())[env_id]
         assert model.gamma == raw["gamma"] and model.batch_size == raw["batch_size"]
         assert model.learning_starts == raw["learning_starts"]
+        assert model.n_steps == raw.get("n_steps", 1)
         if algo == "aerr_sac":
+            assert model.replay_buffer.n_steps == model.n_steps  # the AERR buffer forms the n-step returns
             assert isinstance(model, SAC)
             assert type(model.policy).__name__ == "AERRPolicy"
             assert tuple(model.policy_kwargs["lags"]) == (1, 2, 4, 8, 16, 32)  # the paper's

@@ -20,6 +20,7 @@ RoombaDock-v0:
   tau: 0.005                   # [SB3]
   train_freq: 2                # [measured] one update every 2 steps halves the cost
   gradient_steps: 1
+  n_steps: 3                   # [measured] 3-step TD targets (SB3's n_steps; DrQ-v2 uses 3); see below
   ent_coef: auto_0.1           # [SAC-AE, DrQ] initial temperature 0.1 (SB3: 1.0); see below
   callback:                    # [choice] recall and imagination strips in tensorboard as training goes
     - sb3_aerr.memory.callbacks.MemoryLogCallback:
@@ -84,6 +85,11 @@ RoombaDock-v0:
   # 100k against 41/50, 19/50, 13/50 without it (same rooms; 85/150 against 73/150; mean evaluation
   # success over 50-100k 0.49 against 0.41), and their frozen policies dock as often as learning ones
   # (without it, 0.31 against 0.72 of a room sequence). A sweep of a full 100k buffer costs ~13.5 s on one thread.
+  # n_steps: [measured] not in the paper (docs/results/curves_cpu, 2026-12-17): the TD target sums 3
+  # rewards and bootstraps from the latent 3 steps on (the AERR buffer forms the window, stopping at an
+  # episode end). With everything else as above, seeds 0 and 1 docked 49/50 and 48/50 final rooms at
+  # 100k (14.6 s where docked) against 25/50 and 34/50 with one-step targets; mean evaluation success
+  # over 50-100k 0.73 and 0.81 against 0.39 and 0.60.
   # The trunk, decoder layers and objective are AERRPolicy's image defaults (from 2026-12-15; the
   # sharp-recall ablations, docs/results/recall): four 4x4 stride-2 conv layers, a calibrated
   # image variance, past frames recalled from the lag head as data targets, latent bound 3. The
