@@ -89,7 +89,8 @@ RoombaDock-v0:
   # rewards and bootstraps from the latent 3 steps on (the AERR buffer forms the window, stopping at an
   # episode end). With everything else as above, seeds 0 and 1 docked 49/50 and 48/50 final rooms at
   # 100k (14.6 s where docked) against 25/50 and 34/50 with one-step targets; mean evaluation success
-  # over 50-100k 0.73 and 0.81 against 0.39 and 0.60.
+  # over 50-100k 0.73 and 0.81 against 0.39 and 0.60. DrQ-style SAC gains too (28/50 -> 43/50, one seed,
+  # sac_drq with RandomShiftNStepReplayBuffer; zoo_configs/sac_drq_cpu.yml keeps its one-step targets).
   # The trunk, decoder layers and objective are AERRPolicy's image defaults (from 2026-12-15; the
   # sharp-recall ablations, docs/results/recall): four 4x4 stride-2 conv layers, a calibrated
   # image variance, past frames recalled from the lag head as data targets, latent bound 3. The
