@@ -24,8 +24,9 @@ class AERRReplayBuffer(ReplayBuffer):
     only an episode's terminal observation gets a slot of its own), ``A_t``, ``A_{t-1}``,
     ``R_t``, whether the episode terminated or ended at ``t``, the step's index in its episode,
     its episode id, and the latent mean ``mu_t`` the agent computed when it acted. Sampling
-    ``t`` returns the stored context latents ``Z_{t-k}`` of ``t`` and ``t + 1`` with masks; an
-    update writes the recomputed ``mu_t`` and ``mu_{t+1}`` back with :meth:`update_latents`.
+    ``t`` returns the stored context latents ``Z_{t-k}`` of ``t``, ``t + 1`` and the TD target's
+    bootstrap step with masks; an update writes the recomputed ``mu_t`` and the bootstrap step's
+    ``mu`` back with :meth:`update_latents`.
 
     A lag is absent when it reaches before the episode start (its target is ``z_init = 0``) or
     when the circular buffer has overwritten it (its target is unknown). The second case is
@@ -530,10 +531,7 @@ class AERRReplayBuffer(ReplayBuffer):
         latents = self._checked_latents(latents, len(samples.positions))
         next_latents = self._checked_latents(next_latents, len(samples.positions))
         rows, envs = samples.positions, samples.env_indices
-        if samples.bootstrap_positions is None or samples.bootstrap_in_buffer is None:  # no bootstrap fields
-            next_rows, has_next = (rows + 1) % self.buffer_size, samples.next_in_buffer
-        else:
-            next_rows, has_next = samples.bootstrap_positions, samples.bootstrap_in_buffer
+        next_rows, has_next = samples.bootstrap_positions, samples.bootstrap_in_buffer
         self._store_latents(rows, envs, latents)
         self._store_latents(next_rows[has_next], envs[has_next], next_latents[has_next])
 

@@ -42,6 +42,19 @@ class AERRReplayBufferSamples(NamedTuple):
     positions: np.ndarray  # buffer rows of t             [B]
     env_indices: np.ndarray  # env columns of t           [B]
     next_in_buffer: np.ndarray  # True where t+1 is a stored step (t is no episode end) [B]
+    # The TD target's bootstrap step s = t + m, m = the n-step window's length in [1, n_steps] (the
+    # window stops at an episode end and before a step whose successor is not stored yet). With
+    # n_steps=1 these are the one-step fields above: s = t + 1, the return R_t, discount gamma.
+    returns: th.Tensor  # sum_{i<m} gamma^i R_{t+i}                          [B, 1]
+    discounts: th.Tensor  # gamma^m                                          [B, 1]
+    bootstrap_dones: th.Tensor  # the window ends in a termination          [B, 1]
+    bootstrap_observations: TensorObs  # O_s (a terminal observation at an episode end)
+    bootstrap_prev_actions: th.Tensor  # A_{s-1}                             [B, A]
+    bootstrap_context: th.Tensor  # C_s from stored latents                 [B, L, D]
+    bootstrap_context_mask: th.Tensor  # [B, L]
+    bootstrap_fresh: th.Tensor  # 1 at the lag k = m, whose Z_{s-k} is Z_t  [B, L]
+    bootstrap_positions: np.ndarray  # buffer rows of s                      [B]
+    bootstrap_in_buffer: np.ndarray  # True where s is a stored step         [B]
     # O_{t-k} for k in obs_lags, the vector parts flattened and joined; None without obs_lags [B, Lo, O]
     past_observations: th.Tensor | None = None
     past_observations_known: th.Tensor | None = None  # 1 where O_{t-k} is stored in the episode [B, Lo]
@@ -50,19 +63,6 @@ class AERRReplayBufferSamples(NamedTuple):
     past_images: dict[str, th.Tensor] | None = None
     past_image_lags: th.Tensor | None = None  # position of the drawn k in obs_lags (long) [B]
     past_images_known: th.Tensor | None = None  # 1 where a past frame was drawn          [B]
-    # The TD target's bootstrap step s = t + m, m = the n-step window's length in [1, n_steps] (the
-    # window stops at an episode end and before a step whose successor is not stored yet). With
-    # n_steps=1 these are the one-step fields above: s = t + 1, the return R_t, discount gamma.
-    returns: th.Tensor | None = None  # sum_{i<m} gamma^i R_{t+i}                          [B, 1]
-    discounts: th.Tensor | None = None  # gamma^m                                          [B, 1]
-    bootstrap_dones: th.Tensor | None = None  # the window ends in a termination          [B, 1]
-    bootstrap_observations: TensorObs | None = None  # O_s (a terminal observation at an episode end)
-    bootstrap_prev_actions: th.Tensor | None = None  # A_{s-1}                             [B, A]
-    bootstrap_context: th.Tensor | None = None  # C_s from stored latents                 [B, L, D]
-    bootstrap_context_mask: th.Tensor | None = None  # [B, L]
-    bootstrap_fresh: th.Tensor | None = None  # 1 at the lag k = m, whose Z_{s-k} is Z_t  [B, L]
-    bootstrap_positions: np.ndarray | None = None  # buffer rows of s                      [B]
-    bootstrap_in_buffer: np.ndarray | None = None  # True where s is a stored step         [B]
 
 
 class AERREncoderInputs(NamedTuple):

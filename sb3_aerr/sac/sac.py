@@ -138,15 +138,13 @@ class SAC(SB3SAC):
                 raise ValueError(
                     f"AERRPolicy needs an AERRReplayBuffer, got replay_buffer_class={self.replay_buffer_class}"
                 )
-            if isinstance(self.n_steps, bool) or not isinstance(self.n_steps, (int, np.integer)) or self.n_steps < 1:
-                raise ValueError(f"n_steps must be an integer >= 1, got {self.n_steps!r}")
             buffer_kwargs: dict[str, Any] = {"latent_dim": latent_dim, "lags": lags, "obs_lags": obs_lags}
             for key, value in buffer_kwargs.items():
                 given = self.replay_buffer_kwargs.get(key, value)
                 if tuple(np.atleast_1d(given)) != tuple(np.atleast_1d(value)):
                     raise ValueError(f"replay_buffer_kwargs[{key!r}]={given!r} differs from the policy's {value!r}")
-            # n-step returns (SB3's n_steps): the buffer computes them, with the algorithm's gamma.
-            for key, value in (("n_steps", int(self.n_steps)), ("gamma", float(self.gamma))):
+            # n-step returns (SB3's n_steps): the buffer computes (and checks) them, with the algorithm's gamma.
+            for key, value in (("n_steps", self.n_steps), ("gamma", self.gamma)):
                 given = self.replay_buffer_kwargs.get(key, value)
                 if given != value:
                     raise ValueError(
@@ -303,10 +301,6 @@ class SAC(SB3SAC):
 
             # 2. The bootstrap latent mu_s = q(O_s, A_{s-1}, C_s), s = t + m (m = 1 with one-step targets),
             #    C_s from stored latents except its lag k = m, Z_t, which is the fresh mu_t.
-            assert data.bootstrap_observations is not None and data.bootstrap_context is not None
-            assert data.bootstrap_fresh is not None and data.bootstrap_context_mask is not None
-            assert data.bootstrap_prev_actions is not None and data.returns is not None
-            assert data.discounts is not None and data.bootstrap_dones is not None
             with th.no_grad():
                 fresh = data.bootstrap_fresh.unsqueeze(-1)  # [B, L, 1]
                 next_context = fresh * latents.detach().unsqueeze(1) + (1 - fresh) * data.bootstrap_context  # [B, L, D]
@@ -379,7 +373,7 @@ class SAC(SB3SAC):
                         policy.target_encoder_tau,
                     )
 
-            # 4. Refresh: the buffer gets the recomputed mu_t at t and mu_{t+1} at t + 1.
+            # 4. Refresh: the buffer gets the recomputed mu_t at t and mu_s at the bootstrap step s.
             self.replay_buffer.update_latents(data, latents.detach().cpu().numpy(), next_latents.cpu().numpy())
 
             # Logged values stay tensors until the end of train(): one host sync per call, not per value.
