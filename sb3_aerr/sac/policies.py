@@ -38,6 +38,20 @@ def _check_weight(name: str, value: float) -> float:
     return float(value)
 
 
+def _check_unit_interval(name: str, value: float, low_open: bool = False, high_open: bool = False) -> float:
+    """``value`` as a float in [0, 1], with 0 (``low_open``) or 1 (``high_open``) left out."""
+    inside = (
+        not isinstance(value, bool)
+        and isinstance(value, (int, float, np.integer, np.floating))
+        and (value > 0 if low_open else value >= 0)
+        and (value < 1 if high_open else value <= 1)
+    )
+    if not inside:
+        interval = f"{'(' if low_open else '['}0, 1{')' if high_open else ']'}"
+        raise ValueError(f"{name} must be a number in {interval}, got {value!r}")
+    return float(value)
+
+
 def _check_count(name: str, value: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
         raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
@@ -434,35 +448,19 @@ class AERRPolicy(SACPolicy):
         self.sac_input = sac_input
         self.refresh_run = _check_count("refresh_run", refresh_run)
         self.refresh_sweep_every = _check_count("refresh_sweep_every", refresh_sweep_every)
-        if (
-            isinstance(target_encoder_tau, bool)
-            or not isinstance(target_encoder_tau, (int, float, np.integer, np.floating))
-            or not 0 <= target_encoder_tau <= 1
-        ):
-            raise ValueError(f"target_encoder_tau must be a number in [0, 1], got {target_encoder_tau!r}")
-        self.target_encoder_tau = float(target_encoder_tau)
+        self.target_encoder_tau = _check_unit_interval("target_encoder_tau", target_encoder_tau)
         self.critic_encoder_weight = _check_weight("critic_encoder_weight", critic_encoder_weight)
         if self.critic_encoder_weight != 1.0 and not critic_trains_encoder:
             raise ValueError(
                 f"critic_encoder_weight={critic_encoder_weight!r} scales the critic's gradient into the encoder, "
                 "which it only has with critic_trains_encoder=True"
             )
-        if (
-            isinstance(recall_fraction, bool)
-            or not isinstance(recall_fraction, (int, float, np.integer, np.floating))
-            or not 0 < recall_fraction <= 1
-        ):
-            raise ValueError(f"recall_fraction must be a number in (0, 1], got {recall_fraction!r}")
-        self.recall_fraction = float(recall_fraction)
+        self.recall_fraction = _check_unit_interval("recall_fraction", recall_fraction, low_open=True)
         if not isinstance(reward_uses_obs, bool):
             raise ValueError(f"reward_uses_obs must be True or False, got {reward_uses_obs!r}")
-        if (
-            isinstance(reward_variance_floor, bool)
-            or not isinstance(reward_variance_floor, (int, float, np.integer, np.floating))
-            or not 0 <= reward_variance_floor < 1
-        ):
-            raise ValueError(f"reward_variance_floor must be a number in [0, 1), got {reward_variance_floor!r}")
-        self.reward_variance_floor = float(reward_variance_floor)
+        self.reward_variance_floor = _check_unit_interval(
+            "reward_variance_floor", reward_variance_floor, high_open=True
+        )
         self.reward_warmup_steps = _check_count(
             "reward_warmup_steps",
             defaults["reward_warmup_steps"] if reward_warmup_steps is None else reward_warmup_steps,
