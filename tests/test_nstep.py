@@ -8,6 +8,7 @@ from gymnasium import spaces
 import sb3_aerr.sac.sac as sac_module
 from sb3_aerr import SAC, AERRPolicy, AERRReplayBuffer
 from sb3_aerr.bench.tasks import BitMemoryEnv
+from tests.test_refresh import TINY
 
 OBS_SPACE = spaces.Box(-1000, 1000, (1,), np.float32)
 ACT_SPACE = spaces.Box(-10, 10, (1,), np.float32)
@@ -118,11 +119,6 @@ def test_bad_settings():
         SAC(AERRPolicy, env, n_steps=0, buffer_size=500, device="cpu")
     with pytest.raises(ValueError, match="n_steps"):
         SAC(AERRPolicy, env, n_steps=3, replay_buffer_kwargs=dict(n_steps=2), buffer_size=500, device="cpu")
-
-
-TINY = dict(
-    latent_dim=6, lags=(1, 2, 4), encoder_net_arch=[16], decoder_net_arch=[16], prior_net_arch=[16], net_arch=[16]
-)
 
 
 def test_update_uses_the_n_step_target(monkeypatch, recwarn):

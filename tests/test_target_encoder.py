@@ -9,10 +9,7 @@ from torch import nn
 
 from sb3_aerr import SAC, AERRPolicy
 from sb3_aerr.bench.tasks import BitMemoryEnv
-
-TINY = dict(
-    latent_dim=6, lags=(1, 2, 4), encoder_net_arch=[16], decoder_net_arch=[16], prior_net_arch=[16], net_arch=[16]
-)
+from tests.test_refresh import TINY
 
 
 class RecordingCritic(nn.Module):
