@@ -119,6 +119,14 @@ def test_n_step_buffer_shifts_samples_and_sums_rewards() -> None:
         _offset_of(stored[k], data.observations[i].numpy(), 2)  # asserts: a shifted copy of the stored frame
 
 
+@pytest.mark.parametrize(
+    ("kwargs", "match"), [({"n_steps": 0}, "n_steps"), ({"n_steps": 2.5}, "n_steps"), ({"gamma": 1.5}, "gamma")]
+)
+def test_n_step_buffer_rejects_bad_settings(kwargs, match) -> None:
+    with pytest.raises(ValueError, match=match):
+        RandomShiftNStepReplayBuffer(8, IMAGE_SPACE, ACTION_SPACE, pad=2, **kwargs)
+
+
 def test_stock_sac_trains_on_shifted_stacked_frames() -> None:
     env = VecFrameStack(DummyVecEnv([TinyImageEnv]), n_stack=3)
     model = SAC(

@@ -135,3 +135,10 @@ class RandomShiftNStepReplayBuffer(RandomShiftReplayBuffer, NStepReplayBuffer):
     ``NStepReplayBuffer`` (give them in ``replay_buffer_kwargs``: SB3 sets up n-step returns by
     itself only without a custom buffer class).
     """
+
+    def __init__(self, *args: Any, n_steps: int = 3, gamma: float = 0.99, **kwargs: Any) -> None:
+        # Imported here: sb3_aerr.common.buffers imports torch_layers, which imports this module.
+        from sb3_aerr.common.buffers import check_n_step_returns
+
+        n_steps, gamma = check_n_step_returns(n_steps, gamma)
+        super().__init__(*args, n_steps=n_steps, gamma=gamma, **kwargs)

@@ -16,6 +16,15 @@ from sb3_aerr.common.type_aliases import AERREncoderInputs, AERRReplayBufferSamp
 _UNWRITTEN = np.iinfo(np.int64).min // 2
 
 
+def check_n_step_returns(n_steps: int, gamma: float) -> tuple[int, float]:
+    """``n_steps`` and ``gamma`` of an n-step return, checked (ValueError naming the bad one)."""
+    if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
+        raise ValueError(f"n_steps must be an integer >= 1, got {n_steps!r}")
+    if isinstance(gamma, bool) or not isinstance(gamma, (int, float, np.integer, np.floating)) or not 0 <= gamma <= 1:
+        raise ValueError(f"gamma must be in [0, 1], got {gamma!r}")
+    return int(n_steps), float(gamma)
+
+
 class AERRReplayBuffer(ReplayBuffer):
     """
     Replay buffer for AERR-SAC, the paper's "fixed replay buffer" case (section 4).
@@ -96,11 +105,7 @@ class AERRReplayBuffer(ReplayBuffer):
                 f"buffer_size={buffer_size} gives {self.buffer_size} rows for n_envs={n_envs}: too small for the "
                 f"longest lag {max_lag}; it needs at least {(max_lag + 2) * n_envs}"
             )
-        if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
-            raise ValueError(f"n_steps must be an integer >= 1, got {n_steps!r}")
-        if not 0.0 <= float(gamma) <= 1.0:
-            raise ValueError(f"gamma must be in [0, 1], got {gamma!r}")
-        self.n_steps, self.gamma = int(n_steps), float(gamma)
+        self.n_steps, self.gamma = check_n_step_returns(n_steps, gamma)
         self.latent_dim = latent_dim
         self.optimize_memory_usage = False  # observations are always stored once
         self.handle_timeout_termination = True
