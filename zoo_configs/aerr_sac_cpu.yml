@@ -87,10 +87,11 @@ RoombaDock-v0:
   # (without it, 0.31 against 0.72 of a room sequence). A sweep of a full 100k buffer costs ~13.5 s on one thread.
   # n_steps: [measured] not in the paper (docs/results/curves_cpu, 2026-12-17): the TD target sums 3
   # rewards and bootstraps from the latent 3 steps on (the AERR buffer forms the window, stopping at an
-  # episode end). With everything else as above, seeds 0 and 1 docked 49/50 and 48/50 final rooms at
-  # 100k (14.6 s where docked) against 25/50 and 34/50 with one-step targets; mean evaluation success
-  # over 50-100k 0.73 and 0.81 against 0.39 and 0.60. DrQ-style SAC gains too (28/50 -> 43/50, one seed,
-  # sac_drq with RandomShiftNStepReplayBuffer; zoo_configs/sac_drq_cpu.yml keeps its one-step targets).
+  # episode end). With everything else as above, seeds 0, 1 and 2 docked 49/50, 48/50 and 27/50 final
+  # rooms at 100k (124/150) against 25/50, 34/50 and 26/50 (85/150) with one-step targets; mean
+  # evaluation success over 50-100k 0.73, 0.81 and 0.33 against 0.39, 0.60 and 0.49. DrQ-style SAC with
+  # them (sac_drq with RandomShiftNStepReplayBuffer) docked 43/50 and 0/50 (28/50 and 19/50 without);
+  # zoo_configs/sac_drq_cpu.yml keeps its one-step targets.
   # The trunk, decoder layers and objective are AERRPolicy's image defaults (from 2026-12-15; the
   # sharp-recall ablations, docs/results/recall): four 4x4 stride-2 conv layers, a calibrated
   # image variance, past frames recalled from the lag head as data targets, latent bound 3. The
