@@ -89,8 +89,9 @@ RoombaDock-v0:
   # rewards and bootstraps from the latent 3 steps on (the AERR buffer forms the window, stopping at an
   # episode end). With everything else as above, seeds 0, 1 and 2 docked 49/50, 48/50 and 27/50 final
   # rooms at 100k (124/150) against 25/50, 34/50 and 26/50 (85/150) with one-step targets; mean
-  # evaluation success over 50-100k 0.73, 0.81 and 0.33 against 0.39, 0.60 and 0.49. DrQ-style SAC with
-  # them (sac_drq with RandomShiftNStepReplayBuffer) docked 43/50 and 0/50 (28/50 and 19/50 without);
+  # evaluation success over 50-100k 0.73, 0.81 and 0.33 against 0.39, 0.60 and 0.49. Seeds 3 and 4, run
+  # afterwards: 48/50 and 34/50 (206/250 over five seeds). DrQ-style SAC with them (sac_drq with
+  # RandomShiftNStepReplayBuffer), five seeds: 43, 0, 21, 47 and 13 of 50 (28/50 and 19/50 without);
   # zoo_configs/sac_drq_cpu.yml keeps its one-step targets.
   # The trunk, decoder layers and objective are AERRPolicy's image defaults (from 2026-12-15; the
   # sharp-recall ablations, docs/results/recall): four 4x4 stride-2 conv layers, a calibrated
