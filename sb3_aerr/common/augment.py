@@ -33,13 +33,9 @@ from stable_baselines3.common.preprocessing import is_image_space, is_image_spac
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
-__all__ = ["RandomShiftNStepReplayBuffer", "RandomShiftReplayBuffer", "check_pad", "random_shift"]
+from sb3_aerr.common.checks import check_count, check_n_step_returns
 
-
-def check_pad(pad: object, name: str = "pad") -> None:
-    """Raise a ``ValueError`` naming ``name`` unless ``pad`` is a whole number ``>= 0``."""
-    if isinstance(pad, bool) or not isinstance(pad, (int, np.integer)) or pad < 0:
-        raise ValueError(f"{name} must be an integer >= 0, got {pad!r}")
+__all__ = ["RandomShiftNStepReplayBuffer", "RandomShiftReplayBuffer", "random_shift"]
 
 
 def random_shift(images: th.Tensor, pad: int, generator: th.Generator | None = None) -> th.Tensor:
@@ -56,7 +52,7 @@ def random_shift(images: th.Tensor, pad: int, generator: th.Generator | None = N
     """
     if images.dim() != 4:
         raise ValueError(f"random_shift expects a [B, C, H, W] batch, got shape {tuple(images.shape)}")
-    check_pad(pad)
+    pad = check_count("pad", pad)
     if pad == 0:
         return images
     batch, _, height, width = images.shape
@@ -99,7 +95,7 @@ class RandomShiftReplayBuffer(ReplayBuffer):
                 "RandomShiftReplayBuffer needs a channel-first image observation space (uint8 Box [C, H, W] in "
                 f"[0, 255], as SB3's VecTransposeImage gives), got {observation_space}"
             )
-        check_pad(pad)
+        pad = check_count("pad", pad)
         assert isinstance(observation_space, spaces.Box)
         height, width = observation_space.shape[1:]
         if 2 * pad >= min(height, width):
@@ -137,8 +133,5 @@ class RandomShiftNStepReplayBuffer(RandomShiftReplayBuffer, NStepReplayBuffer):
     """
 
     def __init__(self, *args: Any, n_steps: int = 3, gamma: float = 0.99, **kwargs: Any) -> None:
-        # Imported here: sb3_aerr.common.buffers imports torch_layers, which imports this module.
-        from sb3_aerr.common.buffers import check_n_step_returns
-
         n_steps, gamma = check_n_step_returns(n_steps, gamma)
         super().__init__(*args, n_steps=n_steps, gamma=gamma, **kwargs)

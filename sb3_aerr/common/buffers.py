@@ -9,20 +9,12 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
+from sb3_aerr.common.checks import check_n_step_returns
 from sb3_aerr.common.torch_layers import OBS_KEY, recall_dim, recall_image_keys, validate_obs_lags
 from sb3_aerr.common.type_aliases import AERREncoderInputs, AERRReplayBufferSamples, TensorObs
 
 # Row counter of a row never written: far from any real counter minus a lag.
 _UNWRITTEN = np.iinfo(np.int64).min // 2
-
-
-def check_n_step_returns(n_steps: int, gamma: float) -> tuple[int, float]:
-    """``n_steps`` and ``gamma`` of an n-step return, checked (ValueError naming the bad one)."""
-    if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
-        raise ValueError(f"n_steps must be an integer >= 1, got {n_steps!r}")
-    if isinstance(gamma, bool) or not isinstance(gamma, (int, float, np.integer, np.floating)) or not 0 <= gamma <= 1:
-        raise ValueError(f"gamma must be in [0, 1], got {gamma!r}")
-    return int(n_steps), float(gamma)
 
 
 class AERRReplayBuffer(ReplayBuffer):

@@ -18,7 +18,8 @@ from stable_baselines3.common.preprocessing import get_flattened_obs_dim, is_ima
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
 from torch import nn
 
-from sb3_aerr.common.augment import check_pad, random_shift
+from sb3_aerr.common.augment import random_shift
+from sb3_aerr.common.checks import check_count
 from sb3_aerr.common.type_aliases import AERRDecoded, AERRForward, DiagGaussian, TensorObs
 
 DEFAULT_LATENT_DIM = 512  # the paper: "two vectors of length 512"
@@ -560,7 +561,7 @@ class AERRModel(nn.Module):
             for key, part in observation_parts(observation_space).items()
             if is_image_space(part, check_channels=False, normalized_image=not normalize_images)
         )
-        check_pad(image_shift, "image_shift")
+        check_count("image_shift", image_shift)
         if image_shift and not self.image_keys:
             raise ValueError(f"image_shift={image_shift} shifts images, and this observation space has none")
         self.image_shift = int(image_shift)

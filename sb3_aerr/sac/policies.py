@@ -14,6 +14,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.sac.policies import SACPolicy
 from torch import nn
 
+from sb3_aerr.common.checks import check_count, check_unit_interval, check_weight
 from sb3_aerr.common.losses import LIKELIHOODS
 from sb3_aerr.common.torch_layers import (
     CONV_LAYERS,
@@ -30,32 +31,6 @@ from sb3_aerr.common.torch_layers import (
     validate_obs_lags,
 )
 from sb3_aerr.common.type_aliases import AERRMemory
-
-
-def _check_weight(name: str, value: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-    return float(value)
-
-
-def _check_unit_interval(name: str, value: float, low_open: bool = False, high_open: bool = False) -> float:
-    """``value`` as a float in [0, 1], with 0 (``low_open``) or 1 (``high_open``) left out."""
-    inside = (
-        not isinstance(value, bool)
-        and isinstance(value, (int, float, np.integer, np.floating))
-        and (value > 0 if low_open else value >= 0)
-        and (value < 1 if high_open else value <= 1)
-    )
-    if not inside:
-        interval = f"{'(' if low_open else '['}0, 1{')' if high_open else ']'}"
-        raise ValueError(f"{name} must be a number in {interval}, got {value!r}")
-    return float(value)
-
-
-def _check_count(name: str, value: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-        raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
-    return int(value)
 
 
 def _batch_size(observation: PyTorchObs) -> int:
@@ -191,8 +166,8 @@ def resolve_betas(beta: float | Mapping[str, float], priors: Sequence[str]) -> d
         unknown = set(beta) - set(priors)
         if unknown:
             raise ValueError(f"beta names priors that are not enabled: {sorted(unknown)} (priors={tuple(priors)})")
-        return {name: _check_weight(f"beta[{name!r}]", beta.get(name, 1.0)) for name in priors}
-    value = _check_weight("beta", beta)
+        return {name: check_weight(f"beta[{name!r}]", beta.get(name, 1.0)) for name in priors}
+    value = check_weight("beta", beta)
     return dict.fromkeys(priors, value)
 
 
@@ -424,7 +399,7 @@ class AERRPolicy(SACPolicy):
             raise ValueError("AERRPolicy: share_features_extractor does not apply, actor and critic read the latent")
         self.betas = resolve_betas(beta, priors)
         self.loss_weights = {
-            name: _check_weight(name, value)
+            name: check_weight(name, value)
             for name, value in (
                 ("obs_loss_weight", obs_loss_weight),
                 ("action_loss_weight", action_loss_weight),
@@ -435,7 +410,7 @@ class AERRPolicy(SACPolicy):
                 ("predict_loss_weight", predict_loss_weight),
             )
         }
-        self.obs_balance = _check_weight("obs_balance", obs_balance)
+        self.obs_balance = check_weight("obs_balance", obs_balance)
         if likelihood not in LIKELIHOODS:
             raise ValueError(f"likelihood must be one of {LIKELIHOODS}, got {likelihood!r}")
         self.likelihood = likelihood
@@ -446,22 +421,20 @@ class AERRPolicy(SACPolicy):
         if sac_input not in SAC_INPUTS:
             raise ValueError(f"sac_input must be one of {SAC_INPUTS}, got {sac_input!r}")
         self.sac_input = sac_input
-        self.refresh_run = _check_count("refresh_run", refresh_run)
-        self.refresh_sweep_every = _check_count("refresh_sweep_every", refresh_sweep_every)
-        self.target_encoder_tau = _check_unit_interval("target_encoder_tau", target_encoder_tau)
-        self.critic_encoder_weight = _check_weight("critic_encoder_weight", critic_encoder_weight)
+        self.refresh_run = check_count("refresh_run", refresh_run)
+        self.refresh_sweep_every = check_count("refresh_sweep_every", refresh_sweep_every)
+        self.target_encoder_tau = check_unit_interval("target_encoder_tau", target_encoder_tau)
+        self.critic_encoder_weight = check_weight("critic_encoder_weight", critic_encoder_weight)
         if self.critic_encoder_weight != 1.0 and not critic_trains_encoder:
             raise ValueError(
                 f"critic_encoder_weight={critic_encoder_weight!r} scales the critic's gradient into the encoder, "
                 "which it only has with critic_trains_encoder=True"
             )
-        self.recall_fraction = _check_unit_interval("recall_fraction", recall_fraction, low_open=True)
+        self.recall_fraction = check_unit_interval("recall_fraction", recall_fraction, low_open=True)
         if not isinstance(reward_uses_obs, bool):
             raise ValueError(f"reward_uses_obs must be True or False, got {reward_uses_obs!r}")
-        self.reward_variance_floor = _check_unit_interval(
-            "reward_variance_floor", reward_variance_floor, high_open=True
-        )
-        self.reward_warmup_steps = _check_count(
+        self.reward_variance_floor = check_unit_interval("reward_variance_floor", reward_variance_floor, high_open=True)
+        self.reward_warmup_steps = check_count(
             "reward_warmup_steps",
             defaults["reward_warmup_steps"] if reward_warmup_steps is None else reward_warmup_steps,
         )
