@@ -456,7 +456,9 @@ def advance(run: Run, target: int, eval_episodes: int) -> None:
             log_interval=10,
         )
     result = evaluate(run.model, run.eval_env, eval_episodes)
-    run.model.save(run.directory / "model.zip")
+    # Written whole, then moved in place: a run killed mid-save keeps its previous checkpoint.
+    run.model.save(run.directory / "model.tmp.zip")
+    os.replace(run.directory / "model.tmp.zip", run.directory / "model.zip")
     if hasattr(run.model, "save_replay_buffer"):
         tmp = run.directory / "replay_buffer.tmp.pkl"
         run.model.save_replay_buffer(tmp)
