@@ -81,9 +81,10 @@ def recall_scores(folder: str) -> dict[str, object]:
         out[f"{key}_min"] = round(min(values.values()), 2)
         out[key] = {s: round(values[s], 2) for s in (0, 1, 2, 4, 8, 16, 32) if s in values}
     with open(os.path.join(folder, "metrics.json")) as handle:
-        imagine = json.load(handle)["imagine"]
-    out["imagine_mse"] = [round(v, 4) for v in imagine["mse"][1:5]]
-    out["last_frame_mse"] = [round(v, 4) for v in imagine["mse_last_frame"][1:5]]
+        imagine = json.load(handle).get("imagine")  # absent for a model without the forward prior
+    if imagine is not None:
+        out["imagine_mse"] = [round(v, 4) for v in imagine["mse"][1:5]]
+        out["last_frame_mse"] = [round(v, 4) for v in imagine["mse_last_frame"][1:5]]
     return out
 
 

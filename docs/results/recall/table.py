@@ -26,8 +26,11 @@ def row(r: dict) -> str:
         values = r[kind]
         cells.append(" / ".join(str(values[s]) for s in ("4", "8", "16", "32")))
         cells.append(f"**{r[f'{kind}_min']}**")
-    k1 = "beats" if r["imagine_mse"][0] < r["last_frame_mse"][0] else "no"
-    cells.append(f"{r['imagine_mse'][0]} vs {r['last_frame_mse'][0]} ({k1})")
+    if "imagine_mse" in r:
+        k1 = "beats" if r["imagine_mse"][0] < r["last_frame_mse"][0] else "no"
+        cells.append(f"{r['imagine_mse'][0]} vs {r['last_frame_mse'][0]} ({k1})")
+    else:
+        cells.append("- (no forward prior)")
     return "| " + " | ".join(cells) + " |"
 
 
