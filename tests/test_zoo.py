@@ -415,7 +415,7 @@ def test_curves_train_resume_and_final_eval(tmp_path: Path, capsys: pytest.Captu
     assert [row["steps"] for row in rows] == [501, 1002] and rows[1]["wall_s"] > rows[0]["wall_s"]
     run_dir = tmp_path / "sac_shared" / "seed0"  # checkpoints are moved in place whole, no temporary left
     assert (run_dir / "model.zip").exists() and not list(run_dir.glob("*.tmp*"))
-    with (tmp_path / "sac_shared" / "seed0" / "evals.csv").open() as f:  # rewritten on resume, still integers
+    with (run_dir / "evals.csv").open() as f:  # rewritten on resume, still integers
         assert [(r["seed"], r["steps"], r["episodes"]) for r in csv.DictReader(f)] == [
             ("0", "501", "1"),
             ("0", "1002", "1"),

@@ -73,7 +73,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_aerr import zoo
-from sb3_aerr.bench.runs import check_params
+from sb3_aerr.bench.runs import check_params, save_checkpoint
 from sb3_aerr.common.callbacks import DockingStatsCallback, episode_time_to_dock
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -456,13 +456,7 @@ def advance(run: Run, target: int, eval_episodes: int) -> None:
             log_interval=10,
         )
     result = evaluate(run.model, run.eval_env, eval_episodes)
-    # Written whole, then moved in place: a run killed mid-save keeps its previous checkpoint.
-    run.model.save(run.directory / "model.tmp.zip")
-    os.replace(run.directory / "model.tmp.zip", run.directory / "model.zip")
-    if hasattr(run.model, "save_replay_buffer"):
-        tmp = run.directory / "replay_buffer.tmp.pkl"
-        run.model.save_replay_buffer(tmp)
-        os.replace(tmp, run.directory / "replay_buffer.pkl")
+    save_checkpoint(run.model, run.directory)
     run.wall_s += time.time() - start
     success_buffer: Sequence[bool] = run.model.ep_success_buffer or []
     row = {

@@ -82,7 +82,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecFrameStack
 
 from envs.pomdp import POMDP_TASKS, base_env_id, register_pomdp_envs
 from sb3_aerr import SAC as AERRSAC
-from sb3_aerr.bench.runs import check_params
+from sb3_aerr.bench.runs import check_params, save_checkpoint
 
 #: Method name -> label in tables and figures.
 METHODS: dict[str, str] = {
@@ -406,15 +406,6 @@ def _targets(steps: int, eval_freq: int) -> list[int]:
     return sorted({*range(eval_freq, steps + 1, eval_freq), steps})
 
 
-def _save(model: BaseAlgorithm, directory: Path) -> None:
-    """Checkpoint ``model.zip`` (and ``replay_buffer.pkl``), each through a temporary file."""
-    model.save(directory / "model.tmp.zip")
-    os.replace(directory / "model.tmp.zip", directory / "model.zip")
-    if isinstance(model, OffPolicyAlgorithm):
-        model.save_replay_buffer(directory / "replay_buffer.tmp.pkl")
-        os.replace(directory / "replay_buffer.tmp.pkl", directory / "replay_buffer.pkl")
-
-
 def run_one(spec: RunSpec) -> str:
     """
     Train one run to its budget, resuming from its checkpoint: the worker of ``--jobs``.
@@ -460,7 +451,7 @@ def run_one(spec: RunSpec) -> str:
                 scalars.collect()
             train_s = time.time() - start
             returns = evaluate(model, eval_env, spec.eval_episodes)
-            _save(model, directory)
+            save_checkpoint(model, directory)
             elapsed += time.time() - start
             trained = model.num_timesteps - steps_before
             row = {

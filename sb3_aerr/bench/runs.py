@@ -1,9 +1,13 @@
-"""Bookkeeping shared by the resumable benchmarks (``bench.curves``, ``bench.pomdp``): a run's parameters."""
+"""Bookkeeping shared by the resumable benchmarks (``bench.curves``, ``bench.pomdp``): parameters, checkpoints."""
 
 import ast
 import contextlib
+import os
 from pathlib import Path
 from typing import Any
+
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 
 def canonical(value: Any) -> Any:
@@ -39,3 +43,15 @@ def check_params(directory: Path, params: dict[str, Any], record: bool = True) -
         return
     if saved != given:
         raise ValueError(f"{directory} was started with --params {saved}, not {given}: give the same, or a new --tag")
+
+
+def save_checkpoint(model: BaseAlgorithm, directory: Path) -> None:
+    """
+    Checkpoint ``model.zip`` (and, off-policy, ``replay_buffer.pkl``) in ``directory``, each written
+    whole to a temporary file and then moved in place, so that a run killed mid-save keeps its last one.
+    """
+    model.save(directory / "model.tmp.zip")
+    os.replace(directory / "model.tmp.zip", directory / "model.zip")
+    if isinstance(model, OffPolicyAlgorithm):
+        model.save_replay_buffer(directory / "replay_buffer.tmp.pkl")
+        os.replace(directory / "replay_buffer.tmp.pkl", directory / "replay_buffer.pkl")
