@@ -46,6 +46,7 @@ RoombaDock-v0:
     obs_balance=1.0,
     image_shift=2,
     refresh_sweep_every=1000,
+    target_encoder_tau=0.05,
   )"
   # lags and priors as the paper [paper]; latent 64 (paper 512), MLPs of 128 (AERRPolicy default
   # 512), decoder filters halved, trunk features 128 (paper-scale 512): [measured] cost above.
@@ -93,6 +94,13 @@ RoombaDock-v0:
   # afterwards: 48/50 and 34/50 (206/250 over five seeds). DrQ-style SAC with them (sac_drq with
   # RandomShiftNStepReplayBuffer), five seeds: 43, 0, 21, 47 and 13 of 50 (28/50 and 19/50 without);
   # zoo_configs/sac_drq_cpu.yml keeps its one-step targets.
+  # target_encoder_tau: [measured] not in the paper (docs/results/curves_cpu, 2026-12-21): the TD target
+  # reads a Polyak-averaged copy of the trunk and posterior (SAC-AE's 0.05), since with the critic's
+  # gradient in the encoder the encoder the target critic reads otherwise moves every critic step.
+  # Five seeds, everything else as above, the same 50 final rooms: 46, 38, 46, 45, 37 of 50 (212/250)
+  # against 49, 48, 27, 48, 34 (206/250); mean evaluation success over 50-100k 0.75 against 0.66; the
+  # five seeds' mean evaluation first >= 0.8 at 80k against 95k; mean time to dock where docked 14.4 s
+  # against 15.6 s. The worst seed 37 against 27 of 50, the best 46 against 49.
   # The trunk, decoder layers and objective are AERRPolicy's image defaults (from 2026-12-15; the
   # sharp-recall ablations, docs/results/recall): four 4x4 stride-2 conv layers, a calibrated
   # image variance, past frames recalled from the lag head as data targets, latent bound 3. The
