@@ -12,7 +12,7 @@ PRETRAINED = Path(__file__).resolve().parents[1] / "pretrained"
 FILES = sorted(PRETRAINED.glob("*.zip"))
 # What pretrained/README.md states for the memory files (PSNR in dB, 20 held-out episodes, seeds 5000-5019):
 # the current frame (0 steps back), and the minimum over 0-32 steps back with lag jumps and step by step.
-STATED_MEMORY = {"aerr_memory_RoombaDock64-v0.zip": {"current": 24.24, "jump_min": 15.23, "step_min": 13.23}}
+STATED_MEMORY = {"aerr_memory_RoombaDock64-v0.zip": {"current": 26.6, "jump_min": 17.12, "step_min": 13.32}}
 
 
 def test_every_file_is_listed_and_small():
