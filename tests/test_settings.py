@@ -197,16 +197,17 @@ def test_a_model_saves_its_resolved_defaults_and_old_image_files_load_as_built(t
     model = SAC("AERRPolicy", CountingImageEnv(), buffer_size=500, device="cpu", policy_kwargs=TINY_IMAGE)
     assert set(SPACE_DEFAULT_KEYS) <= set(model.policy_kwargs) and model.aerr_save_format == AERR_SAVE_FORMAT
     assert TINY_IMAGE.keys().isdisjoint({"likelihood", "conv_layers"})  # the caller's dict is not changed
-    # A file as saved before the image defaults changed: the paper's objective and trunk, and policy
-    # kwargs without the space defaults (and no aerr_save_format).
-    objective = ("conv_layers", "likelihood", "lag_loss_weight", "obs_lags", "latent_bound")
+    # A file as saved before the image defaults changed: the paper's objective, trunk and decoder torso,
+    # and policy kwargs without the space defaults (and no aerr_save_format).
+    objective = ("conv_layers", "likelihood", "lag_loss_weight", "obs_lags", "latent_bound", "decoder_net_arch")
     legacy = {k: LEGACY_IMAGE_DEFAULTS[k] for k in objective}
+    assert legacy["decoder_net_arch"] == (512,) != model.policy_kwargs["decoder_net_arch"] == [16]
     old = SAC("AERRPolicy", CountingImageEnv(), buffer_size=500, device="cpu", policy_kwargs={**TINY_IMAGE, **legacy})
     old.save(tmp_path / "old.zip")
     data, params, variables = load_from_zip_file(tmp_path / "old.zip")
     assert data is not None
     data.pop("aerr_save_format")
-    data["policy_kwargs"] = dict(TINY_IMAGE)
+    data["policy_kwargs"] = {k: v for k, v in TINY_IMAGE.items() if k != "decoder_net_arch"}
     save_to_zip_file(tmp_path / "legacy.zip", data=data, params=params, pytorch_variables=variables)
     loaded = SAC.load(tmp_path / "legacy.zip", device="cpu")
     assert (
@@ -214,6 +215,10 @@ def test_a_model_saves_its_resolved_defaults_and_old_image_files_load_as_built(t
     )
     for a, b in zip(loaded.policy.parameters(), old.policy.parameters(), strict=True):
         assert th.equal(a, b)
+    torso_widths = [m.out_features for m in loaded.policy.aerr.decoder_torso if isinstance(m, th.nn.Linear)]
+    assert torso_widths == [512]  # the old file's decoder torso; a new image model has none by default
+    new = SAC("AERRPolicy", CountingImageEnv(), buffer_size=500, device="cpu", policy_kwargs=data["policy_kwargs"])
+    assert not any(isinstance(m, th.nn.Linear) for m in new.policy.aerr.decoder_torso)
     loaded.save(tmp_path / "again.zip")  # saved again, it records its settings in full
     again = SAC.load(tmp_path / "again.zip", device="cpu").policy_kwargs["conv_layers"]
     assert validate_conv_layers(again) == validate_conv_layers(LEGACY_IMAGE_DEFAULTS["conv_layers"])

@@ -44,5 +44,6 @@ RoombaDock-v0:                 # [paper] 84x84 grayscale front camera (envs/: 10
   # critic_trains_encoder=False: the representation is task-independent [paper, DESIGN 1];
   # features_dim=512: the trunk's "4 convolution layers with ReLU ... and a fully connected
   # layer" [paper] is AERRCnnExtractor (its layers are not the paper's: see above); net_arch [SB3]. The posterior, decoder and prior MLPs are
-  # AERRPolicy's image defaults, one hidden layer of 512 [choice; 256 is cheaper but reconstructed
-  # worse, docs/bench.md].
+  # AERRPolicy's image defaults: one hidden layer of 512 in the posterior and the priors [choice; 256 is
+  # cheaper but reconstructed worse, docs/bench.md], none in the decoder torso [measured: since
+  # 2026-12-21, docs/results/recall sections 8 and 9; before, 512].

@@ -51,7 +51,14 @@ IMAGE_DEFAULTS: dict[str, Any] = dict(
     # update from about 0.78x to about 0.6x SB3's CnnPolicy, but its reconstruction was worse at
     # equal updates (docs/bench.md), so 512 stays.
     encoder_net_arch=(512,),
-    decoder_net_arch=(512,),
+    # No hidden layer in the decoder torso: the heads of p(O_t, A_{t-1}, first_t, Z_{t-k} | Z_t) read
+    # tanh(Z_t) directly. Measured on held-out RoombaDock episodes (docs/results/recall, sections 8
+    # and 9): at 64 px, three seeds each, every frame 21.1-21.4 against 20.4-20.6 dB with a hidden
+    # layer, the worst frame recalled with lag jumps 15.7-16.9 against 14.4-14.9 dB; at 84 px, one seed
+    # each, 21.2 against 20.6 dB, 15.4 against 12.4 dB, and step by step 12.4 against 7.3 dB. Until
+    # 2026-12-21 this was (512,); files saved before format 1 load with it (LEGACY_IMAGE_DEFAULTS), later
+    # files record their own.
+    decoder_net_arch=(),
     prior_net_arch=(512,),
     # Measured on held-out RoombaDock episodes (docs/results/recall): four 4x4 stride-2 layers keep
     # the dock's small structure that an 8x8 stride-4 first layer loses (+6 dB on the current frame
@@ -71,6 +78,7 @@ IMAGE_DEFAULTS: dict[str, Any] = dict(
 # trunk): a checkpoint saved then, without these keys in its policy_kwargs, loads with them.
 LEGACY_IMAGE_DEFAULTS: dict[str, Any] = {
     **IMAGE_DEFAULTS,
+    "decoder_net_arch": (512,),
     "conv_layers": CONV_LAYERS,
     "likelihood": "unit",
     "lag_loss_weight": 1.0,
@@ -233,7 +241,7 @@ class AERRPolicy(SACPolicy):
     :param critic_encoder_weight: With ``critic_trains_encoder``, the factor on the critic loss's gradient
         into the encoder (the critic's own update is unchanged). Not in the paper
     :param encoder_net_arch: Hidden layers of the posterior MLP (``None``: by space, 512 for images, 256 for vectors)
-    :param decoder_net_arch: Hidden layers of the decoder torso (``None``: by space)
+    :param decoder_net_arch: Hidden layers of the decoder torso (``None``: by space, none for images, 256 for vectors)
     :param prior_net_arch: Hidden layers of the learned priors (``None``: by space)
     :param image_channels: Filters of the image decoder's transposed convs
     :param aerr_learning_rate: Learning rate of the VAE; ``None`` follows ``lr_schedule``
