@@ -101,6 +101,10 @@ RoombaDock-v0:
   # against 49, 48, 27, 48, 34 (206/250); mean evaluation success over 50-100k 0.75 against 0.66; the
   # five seeds' mean evaluation first >= 0.8 at 80k against 95k; mean time to dock where docked 14.4 s
   # against 15.6 s. The worst seed 37 against 27 of 50, the best 46 against 49.
+  # decoder_net_arch=(128,): [measured] kept (docs/results/curves_cpu, 2026-12-21). AERRPolicy's image
+  # default has no hidden layer in the decoder torso since that day (sharper offline recall); here,
+  # seeds 0 and 1 with () docked 39 and 44 of 50 final rooms against 46 and 38, mean evaluation success
+  # over 50-100k 0.57 against 0.80, and their own latents recalled no better.
   # The trunk, decoder layers and objective are AERRPolicy's image defaults (from 2026-12-15; the
   # sharp-recall ablations, docs/results/recall): four 4x4 stride-2 conv layers, a calibrated
   # image variance, past frames recalled from the lag head as data targets, latent bound 3. The
