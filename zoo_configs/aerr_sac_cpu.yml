@@ -96,7 +96,7 @@ RoombaDock-v0:
   # zoo_configs/sac_drq_cpu.yml keeps its one-step targets.
   # target_encoder_tau: [measured] not in the paper (docs/results/curves_cpu, 2026-12-21): the TD target
   # reads a Polyak-averaged copy of the trunk and posterior (SAC-AE's 0.05), since with the critic's
-  # gradient in the encoder the encoder the target critic reads otherwise moves every critic step.
+  # gradient in the encoder, the encoder that the target critic reads otherwise moves every critic step.
   # Five seeds, everything else as above, the same 50 final rooms: 46, 38, 46, 45, 37 of 50 (212/250)
   # against 49, 48, 27, 48, 34 (206/250); mean evaluation success over 50-100k 0.75 against 0.66; the
   # five seeds' mean evaluation first >= 0.8 at 80k against 95k; mean time to dock where docked 14.4 s

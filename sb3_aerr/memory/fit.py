@@ -36,7 +36,7 @@ SMALL_IMAGE_KWARGS: dict[str, Any] = dict(
     # tanh(Z_t) directly (docs/results/recall, section 8: at 3000 updates, three seeds each, every
     # held-out frame 21.1-21.4 against 20.4-20.6 dB, the worst lag-jump recalled frame 15.7-16.9
     # against 14.4-14.9 and the worst step-by-step one 13.2-13.6 against 11.3-12.0 with a 256-wide
-    # torso). Until 2026-12-21 this was [256]; the shipped memory file was trained with it.
+    # torso). Until 2026-12-21 this was [256]; the shipped memory file is trained without it (section 3).
     decoder_net_arch=[],
     prior_net_arch=[256],
     net_arch=[64, 64],
