@@ -46,6 +46,7 @@ __all__ = [
     "make_pomdp_env",
     "register_pomdp_envs",
     "base_env_id",
+    "import_base_dependency",
 ]
 
 #: The pip command that installs each optional dependency (the ``pomdp`` extra has them all).
@@ -169,6 +170,20 @@ def _dependency_of(env_id: str) -> str | None:
     return None
 
 
+def import_base_dependency(env_id: str) -> None:
+    """
+    Import the optional module that registers a base id (``pybullet_envs_gymnasium`` for
+    ``HopperBulletEnv-v0`` etc., Box2D for LunarLander), so that ``gym.make(env_id)`` of the fully
+    observed base works as it does for the tasks. Nothing happens for ids that need nothing.
+
+    :param env_id: a Gymnasium id, e.g. a :attr:`PomdpTask.base_id`
+    :raises ImportError: the dependency is not installed (names the ``pip install``)
+    """
+    requires = _dependency_of(env_id)
+    if requires is not None:
+        _import_dependency(requires, env_id)
+
+
 def make_pomdp_env(env_id: str, indices: Sequence[int], render_mode: str | None = None, **kwargs: Any) -> gym.Env:
     """
     The base env ``env_id``, observed through :class:`MaskedObservation`. This is the entry point
@@ -183,9 +198,7 @@ def make_pomdp_env(env_id: str, indices: Sequence[int], render_mode: str | None 
     :raises ImportError: the base needs an optional dependency that is not installed (names the ``pip install``)
     :raises ValueError: ``env_id`` is not registered, or ``indices`` do not fit its observation
     """
-    requires = _dependency_of(env_id)
-    if requires is not None:
-        _import_dependency(requires, env_id)
+    import_base_dependency(env_id)
     if env_id not in gym.registry:
         similar = [name for name in gym.registry if name.split("-")[0] == env_id.split("-")[0]]
         hint = f" (registered: {', '.join(similar)})" if similar else ""

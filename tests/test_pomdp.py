@@ -257,6 +257,19 @@ def test_run_envs(tmp_path: Path) -> None:
     assert spec("sac_masked").directory == tmp_path / "Pendulum-P-v0" / "sac_masked" / "seed0"
 
 
+def test_oracle_env_of_a_locomotion_task_in_a_fresh_process() -> None:
+    # The oracle trains on the base id, HalfCheetahBulletEnv-v0, which only pybullet_envs_gymnasium's import
+    # registers; the masked tasks import it themselves, the oracle's env did not (NameNotFound, seen 2026-12-21).
+    pytest.importorskip("pybullet_envs_gymnasium")
+    code = (
+        "from pathlib import Path; from sb3_aerr.bench import pomdp as bench; "
+        "env = bench.make_env(bench.RunSpec('HalfCheetahBullet-P-v0', 'sac_oracle', 0, 100, 100, 1, Path('.')), 0); "
+        "print(env.observation_space.shape); env.close()"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "(26,)"
+
+
 def test_build_model_leaves_the_specs_params_alone(tmp_path: Path) -> None:
     # Seeds of one --params share its nested dicts; SB3's SAC adds use_sde to policy_kwargs, and a later
     # seed's run then failed the params check against its params.txt (seen with --jobs 1).

@@ -80,7 +80,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecFrameStack
 
-from envs.pomdp import POMDP_TASKS, base_env_id, register_pomdp_envs
+from envs.pomdp import POMDP_TASKS, base_env_id, import_base_dependency, register_pomdp_envs
 from sb3_aerr import SAC as AERRSAC
 from sb3_aerr.bench.runs import check_params, save_checkpoint
 
@@ -282,6 +282,7 @@ def make_env(spec: RunSpec, seed: int | None) -> VecEnv:
     The one-env VecEnv a run trains (``seed``: the run's) or is evaluated on (``seed=None``, seeded
     before each evaluation): the task, its base env for the oracle, 4 stacked observations for ``sac_stack4``.
     """
+    import_base_dependency(spec.env_id)  # the oracle's base (e.g. HalfCheetahBulletEnv-v0) is registered on import
     env = make_vec_env(spec.env_id, n_envs=1, seed=seed)
     if spec.method == "sac_stack4":
         env = VecFrameStack(env, STACK)
