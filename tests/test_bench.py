@@ -33,3 +33,13 @@ def test_update_vector_section_prints_a_ratio(capsys):
 def test_dispatcher_knows_learn():
     assert dispatcher.BENCHMARKS["learn"] == "sb3_aerr.bench.learn"
     assert "learn" not in dispatcher.NEEDS_CURVES  # `bench all` runs it
+
+
+def test_update_cpu_section_prints_a_ratio(capsys):
+    update.main(["--sections", "cpu", "--repeats", "1"])
+    out = capsys.readouterr().out
+    assert "CPU configs on RoombaDock-v0 at 36 px, batch 32" in out
+    match = re.search(r"AERR\s+([0-9.]+) ms\s+SB3 CnnPolicy \(4 frames\)\s+([0-9.]+) ms\s+ratio ([0-9.]+)", out)
+    assert match is not None, out
+    assert float(match.group(1)) > 0 and float(match.group(2)) > 0
+    assert "latent 64, lags (1, 2, 4, 8, 16, 32)" in out  # the CPU config's

@@ -11,12 +11,16 @@ Cost of AERR-SAC against SB3's SAC, measured in one run (ratios; the machines ar
 - one acting step (``predict`` with memory) against SB3 ``CnnPolicy``'s;
 - on vector observations (``Pendulum-P-v0``), one ``SAC("AERRPolicy", env)`` update with its
   defaults against one SB3 ``SAC("MlpPolicy", env)`` update (batch 256, SB3's default);
+- ``--sections cpu``: one update of the CPU config (``zoo_configs/aerr_sac_cpu.yml``, RoombaDock-v0
+  at 36 px) against one of SB3 ``SAC("CnnPolicy")`` on 4 stacked frames at the same size, batch and
+  heads (``zoo_configs/sac_cpu.yml``), both built as ``python -m sb3_aerr.bench learn`` builds them;
 - with ``--profile``, where the time of one AERR update goes (``torch.profiler``, by operator),
   at the first batch size.
 """
 
 import argparse
 import functools
+import tempfile
 import time
 from collections.abc import Callable
 from typing import Any
@@ -138,7 +142,7 @@ def bptt_step(model: SAC, horizon: int, batch_size: int) -> Callable[[], None]:
     return step
 
 
-SECTIONS = ("pixels", "vector")
+SECTIONS = ("pixels", "vector", "cpu")
 
 
 def profile_table(model: SAC, batch_size: int, rows: int = 15) -> str:
@@ -171,6 +175,27 @@ def vector_update(repeats: int) -> None:
     )
 
 
+def cpu_config_update(repeats: int) -> None:
+    """One update of the CPU config against SB3 ``SAC("CnnPolicy")`` on 4 stacked 36 px frames, same batch."""
+    from sb3_aerr.bench.learn import warm_up, zoo_model
+
+    with tempfile.TemporaryDirectory() as folder:
+        models: dict[str, Any] = {"aerr": zoo_model("aerr_sac", folder), "sb3": zoo_model("sac_framestack", folder)}
+        for model in models.values():
+            warm_up(model)
+        batch = models["aerr"].batch_size
+        if models["sb3"].batch_size != batch:
+            raise RuntimeError(f"the CPU configs' batch sizes differ: {batch} and {models['sb3'].batch_size}")
+        t = interleaved({name: functools.partial(model.train, 3, batch) for name, model in models.items()}, repeats)
+    policy: AERRPolicy = models["aerr"].policy
+    print(f"\n== CPU configs on RoombaDock-v0 at 36 px, batch {batch}, 3 gradient steps a call")
+    print(
+        f"AERR {t['aerr'] / 3 * 1e3:6.2f} ms  SB3 CnnPolicy (4 frames) {t['sb3'] / 3 * 1e3:6.2f} ms  "
+        f"ratio {t['aerr'] / t['sb3']:.2f}  (AERR: latent {policy.latent_dim}, lags {policy.lags}; "
+        f"a refresh sweep every {policy.refresh_sweep_every} updates is not in the timed calls)"
+    )
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=7)
@@ -185,6 +210,8 @@ def main(argv: list[str] | None = None) -> None:
     print(f"torch threads: {th.get_num_threads()}, repeats: {args.repeats} (medians), images 84x84x1")
     if "vector" in args.sections:
         vector_update(args.repeats)
+    if "cpu" in args.sections:
+        cpu_config_update(args.repeats)
     if "pixels" not in args.sections:
         return
     aerr = aerr_model(n_fill)
