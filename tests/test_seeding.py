@@ -34,12 +34,9 @@ def learned(seed: int, policy_kwargs: dict, env: object, steps: int) -> SAC:
     return model.learn(steps)
 
 
-def parameters(model: SAC) -> list[th.Tensor]:
-    return [p.detach().clone() for p in model.policy.parameters()]
-
-
 def same_run(a: SAC, b: SAC) -> bool:
-    same_weights = all(th.equal(x, y) for x, y in zip(parameters(a), parameters(b), strict=True))
+    weights = zip(a.policy.parameters(), b.policy.parameters(), strict=True)
+    same_weights = all(th.equal(x, y) for x, y in weights)
     size = a.replay_buffer.size()
     same_buffer = np.array_equal(a.replay_buffer.latents[:size], b.replay_buffer.latents[:size]) and np.array_equal(
         a.replay_buffer.actions[:size], b.replay_buffer.actions[:size]

@@ -16,10 +16,10 @@ timed chunk holds an update every ``train_freq`` steps, as in a long run.
 """
 
 import argparse
+import functools
 import tempfile
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
 
 import numpy as np
 import torch as th
@@ -39,6 +39,11 @@ def zoo_model(method: str, folder: str, seed: int = 0) -> BaseAlgorithm:
     result = manager.setup_experiment()
     assert result is not None
     return result[0]
+
+
+def pixel_models(folder: str, seed: int = 0) -> dict[str, BaseAlgorithm]:
+    """AERR-SAC with the CPU config and SB3 ``SAC("CnnPolicy")`` on 4 stacked frames with the same settings."""
+    return {"aerr": zoo_model("aerr_sac", folder, seed), "sb3": zoo_model("sac_framestack", folder, seed)}
 
 
 def vector_models(seed: int = 0) -> dict[str, BaseAlgorithm]:
@@ -100,11 +105,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     print(f"torch threads: {th.get_num_threads()}")
     if "pixels" in args.suites:
         with tempfile.TemporaryDirectory() as folder:
-
-            def pixel_models() -> dict[str, Any]:
-                return {"aerr": zoo_model("aerr_sac", folder), "sb3": zoo_model("sac_framestack", folder)}
-
-            compare(pixel_models, args.chunk, args.rounds, "pixels: CPU configs on RoombaDock-v0 at 36 px")
+            build = functools.partial(pixel_models, folder)
+            compare(build, args.chunk, args.rounds, "pixels: CPU configs on RoombaDock-v0 at 36 px")
     if "vector" in args.suites:
         compare(vector_models, args.chunk, args.rounds, "vector: defaults on Pendulum-P-v0")
 

@@ -177,10 +177,10 @@ def vector_update(repeats: int) -> None:
 
 def cpu_config_update(repeats: int) -> None:
     """One update of the CPU config against SB3 ``SAC("CnnPolicy")`` on 4 stacked 36 px frames, same batch."""
-    from sb3_aerr.bench.learn import warm_up, zoo_model
+    from sb3_aerr.bench.learn import pixel_models, warm_up
 
     with tempfile.TemporaryDirectory() as folder:
-        models: dict[str, Any] = {"aerr": zoo_model("aerr_sac", folder), "sb3": zoo_model("sac_framestack", folder)}
+        models: dict[str, Any] = pixel_models(folder)
         for model in models.values():
             warm_up(model)
         batch = models["aerr"].batch_size
