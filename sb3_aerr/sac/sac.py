@@ -12,7 +12,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, RolloutReturn, TrainFreq, TrainFrequencyUnit
 from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -72,6 +72,13 @@ class SAC(SB3SAC):
     ``n_steps > 1`` gives n-step TD targets with AERR too: the AERR buffer sums the rewards of the
     window and the bootstrap latent is encoded at its end (one trunk pass, as with one-step targets).
 
+    Two parameters are added to SB3's, for any policy: ``early_train_freq`` and ``early_steps``.
+    During the first ``early_steps`` environment steps the model trains every ``early_train_freq``
+    steps (unit: steps) instead of every ``train_freq``, with the same ``gradient_steps``; after
+    them, every ``train_freq``. So ``train_freq=2, early_train_freq=1, early_steps=25_000`` makes
+    one update per environment step while the agent starts learning, and one every two steps after.
+    Off by default (``early_steps=0``).
+
     Papers: "Auto-Encoding Recurrent Representations" (AERR) and Haarnoja et al., 2018 (SAC,
     https://arxiv.org/abs/1801.01290).
     """
@@ -96,8 +103,27 @@ class SAC(SB3SAC):
         return isinstance(self.policy_class, type) and issubclass(self.policy_class, AERRPolicy)
 
     def __init__(
-        self, policy: Any, env: GymEnv | str | None, *args: Any, _init_setup_model: bool = True, **kwargs: Any
+        self,
+        policy: Any,
+        env: GymEnv | str | None,
+        *args: Any,
+        early_train_freq: int | None = None,
+        early_steps: int = 0,
+        _init_setup_model: bool = True,
+        **kwargs: Any,
     ):
+        if early_train_freq is not None and (
+            isinstance(early_train_freq, bool) or not isinstance(early_train_freq, int) or early_train_freq < 1
+        ):
+            raise ValueError(
+                f"early_train_freq must be a positive int (env steps between updates), got {early_train_freq!r}"
+            )
+        if isinstance(early_steps, bool) or not isinstance(early_steps, int) or early_steps < 0:
+            raise ValueError(f"early_steps must be a non-negative int, got {early_steps!r}")
+        if early_steps > 0 and early_train_freq is None:
+            raise ValueError(f"early_steps={early_steps} needs early_train_freq (how often to train during them)")
+        self.early_train_freq = early_train_freq
+        self.early_steps = early_steps
         # A new model records its settings in full (_setup_model). SB3's load builds the model with
         # _init_setup_model=False and then restores the saved attributes, this one among them where
         # the file has it: a file without it predates the format.
@@ -189,6 +215,23 @@ class SAC(SB3SAC):
         if self.uses_aerr:
             state_dicts = [*state_dicts, "policy.aerr_optimizer"]
         return state_dicts, variables
+
+    def collect_rollouts(
+        self,
+        env: VecEnv,
+        callback: BaseCallback,
+        train_freq: TrainFreq,
+        replay_buffer: ReplayBuffer,
+        action_noise: ActionNoise | None = None,
+        learning_starts: int = 0,
+        log_interval: int | None = None,
+    ) -> RolloutReturn:
+        if self.early_train_freq is not None and self.num_timesteps < self.early_steps:
+            # The early phase: train every early_train_freq steps (SB3 trains after each collection).
+            train_freq = TrainFreq(self.early_train_freq, TrainFrequencyUnit.STEP)
+        return super().collect_rollouts(
+            env, callback, train_freq, replay_buffer, action_noise, learning_starts, log_interval
+        )
 
     # --- acting with memory -----------------------------------------------------------
     def _sample_action(
