@@ -19,6 +19,9 @@ RoombaDock-v0:
   gamma: 0.99                  # [SB3] and the env's reward shaping
   tau: 0.005                   # [SB3]
   train_freq: 2                # [measured] one update every 2 steps halves the cost
+                               # [measured] early_train_freq=1, early_steps=25000 (one update a step
+                               # until 25k): 127/150 final rooms on 3 seeds vs 130/150, 1.26x the time,
+                               # still a late seed (docs/results/curves_cpu, 2026-12-21): not used
   gradient_steps: 1
   n_steps: 3                   # [measured] 3-step TD targets (SB3's n_steps; DrQ-v2 uses 3); see below
   ent_coef: auto_0.1           # [SAC-AE, DrQ] initial temperature 0.1 (SB3: 1.0); see below
