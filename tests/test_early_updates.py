@@ -52,10 +52,10 @@ def test_early_settings_are_saved(tmp_path):
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        (dict(early_train_freq=0), "early_train_freq must be a positive int"),
-        (dict(early_train_freq=1.5), "early_train_freq must be a positive int"),
-        (dict(early_train_freq=True), "early_train_freq must be a positive int"),
-        (dict(early_steps=-1, early_train_freq=1), "early_steps must be a non-negative int"),
+        (dict(early_train_freq=0), "early_train_freq must be an integer >= 1"),
+        (dict(early_train_freq=1.5), "early_train_freq must be an integer >= 1"),
+        (dict(early_train_freq=True), "early_train_freq must be an integer >= 1"),
+        (dict(early_steps=-1, early_train_freq=1), "early_steps must be an integer >= 0"),
         (dict(early_steps=100), "needs early_train_freq"),
     ],
 )

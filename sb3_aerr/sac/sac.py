@@ -17,6 +17,7 @@ from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_aerr.common.buffers import AERRReplayBuffer
+from sb3_aerr.common.checks import check_count
 from sb3_aerr.common.losses import aerr_loss, sac_actor_loss, sac_critic_loss, scale_gradient
 from sb3_aerr.common.torch_layers import PRIOR_NAMES
 from sb3_aerr.common.type_aliases import AERRMemory
@@ -112,14 +113,9 @@ class SAC(SB3SAC):
         _init_setup_model: bool = True,
         **kwargs: Any,
     ):
-        if early_train_freq is not None and (
-            isinstance(early_train_freq, bool) or not isinstance(early_train_freq, int) or early_train_freq < 1
-        ):
-            raise ValueError(
-                f"early_train_freq must be a positive int (env steps between updates), got {early_train_freq!r}"
-            )
-        if isinstance(early_steps, bool) or not isinstance(early_steps, int) or early_steps < 0:
-            raise ValueError(f"early_steps must be a non-negative int, got {early_steps!r}")
+        if early_train_freq is not None:
+            early_train_freq = check_count("early_train_freq", early_train_freq, minimum=1)
+        early_steps = check_count("early_steps", early_steps)
         if early_steps > 0 and early_train_freq is None:
             raise ValueError(f"early_steps={early_steps} needs early_train_freq (how often to train during them)")
         self.early_train_freq = early_train_freq
