@@ -149,6 +149,8 @@ def test_predict_resets_memory_at_episode_start():
         (dict(obs_loss_weight=float("nan")), "obs_loss_weight"),
         (dict(latent_bound=0.0), "latent_bound"),
         (dict(latent_bound=float("inf")), "latent_bound"),
+        (dict(posterior_norm="batch"), "posterior_norm"),
+        (dict(posterior_norm=True), "posterior_norm"),
     ],
 )
 def test_bad_policy_kwargs(policy_kwargs, match):
@@ -172,6 +174,24 @@ def test_latent_bound_keeps_posterior_means_inside(tmp_path):
     assert np.abs(twin.replay_buffer.latents).max() > bound
     model.save(tmp_path / "bounded")
     assert SAC.load(tmp_path / "bounded", device="cpu").policy.aerr.latent_bound == bound
+
+
+def test_posterior_norm_keeps_the_bounded_mean_graded(tmp_path):
+    bound = 3.0
+    model = tiny_model(BitMemoryEnv(episode_length=10), dict(latent_bound=bound, posterior_norm="layer"))
+    posterior = model.policy.aerr.posterior
+    inputs = 100.0 * th.randn(64, posterior.net[0].in_features)  # raw means far past the bound
+    raw_mean = posterior.net(inputs)[:, : posterior.latent_dim]
+    assert (raw_mean.abs() > 3 * bound).float().mean() > 0.5
+    normalised = (raw_mean - raw_mean.mean(1, keepdim=True)) / raw_mean.std(1, correction=0, keepdim=True)
+    expected = bound * th.tanh(normalised / bound)
+    th.testing.assert_close(posterior(inputs).mean, expected, atol=1e-4, rtol=1e-4)
+    th.testing.assert_close(posterior.mean(inputs), expected, atol=1e-4, rtol=1e-4)  # the acting path too
+    # Unit variance over the dimensions: most of the latent stays where tanh has slope.
+    assert (expected.abs() < 0.9 * bound).float().mean() > 0.9
+    model.save(tmp_path / "normed")
+    assert SAC.load(tmp_path / "normed", device="cpu").policy.aerr.posterior.mean_norm
+    assert not tiny_model(BitMemoryEnv(episode_length=10)).policy.aerr.posterior.mean_norm
 
 
 def test_bad_env_and_buffer():

@@ -261,6 +261,7 @@ class AERRCnnExtractor(BaseFeaturesExtractor):
 
 
 LATENT_NORMS: tuple[str, ...] = ("none", "batch", "layer")
+POSTERIOR_NORMS: tuple[str, ...] = ("none", "layer")
 
 
 class LatentExtractor(BaseFeaturesExtractor):
@@ -409,6 +410,9 @@ class GaussianHead(nn.Module):
         for ``|m|`` well below ``b``
     :param linear_skip: add a linear map of the inputs to the mean (zero at initialisation), so that the
         head can copy or shift its inputs exactly, which an MLP only approximates
+    :param mean_norm: layer-normalise the mean's pre-activation (no gain or bias) before the bound:
+        each sample's ``m`` has zero mean and unit variance over its dimensions, so that
+        ``b * tanh(m / b)`` stays in its graded range instead of saturating at ``+-b``
     """
 
     def __init__(
@@ -419,11 +423,13 @@ class GaussianHead(nn.Module):
         activation_fn: type[nn.Module] = nn.ReLU,
         mean_bound: float | None = None,
         linear_skip: bool = False,
+        mean_norm: bool = False,
     ) -> None:
         super().__init__()
         self.net = nn.Sequential(*create_mlp(input_dim, 2 * latent_dim, list(net_arch), activation_fn))
         self.latent_dim = latent_dim
         self.mean_bound = mean_bound
+        self.mean_norm = mean_norm
         self.skip = zero_linear(input_dim, latent_dim) if linear_skip else None
 
     def forward(self, inputs: th.Tensor) -> DiagGaussian:
@@ -445,6 +451,8 @@ class GaussianHead(nn.Module):
         return self._bounded(mean)
 
     def _bounded(self, mean: th.Tensor) -> th.Tensor:
+        if self.mean_norm:
+            mean = F.layer_norm(mean, (self.latent_dim,))
         return mean if self.mean_bound is None else self.mean_bound * th.tanh(mean / self.mean_bound)
 
 
@@ -476,6 +484,8 @@ class AERRModel(nn.Module):
     :param conv_layers: the image trunk's conv layers, which the image decoder mirrors
     :param activation_fn: activation of the MLPs
     :param latent_bound: bound of the posterior mean (``None``: unbounded); see ``AERRPolicy``
+    :param posterior_norm: ``"layer"``: the posterior mean's pre-activation is layer-normalised before
+        the bound (``"none"``: not); see ``AERRPolicy``
     :param linear_skip: give the posterior, the priors and the decoder's vector heads a linear path beside
         their MLPs (zero at initialisation; see ``AERRPolicy``)
     :param obs_lags: lags ``k`` (a subset of ``lags``) at which the decoder also reconstructs the vector
@@ -520,9 +530,13 @@ class AERRModel(nn.Module):
         predict_next: bool = False,
         reward_uses_obs: bool = False,
         image_shift: int = 0,
+        posterior_norm: str = "none",
     ) -> None:
         super().__init__()
         lags, priors = validate_aerr_config(latent_dim, lags, priors)
+        if posterior_norm not in POSTERIOR_NORMS:
+            raise ValueError(f"posterior_norm must be one of {POSTERIOR_NORMS}, got {posterior_norm!r}")
+        self.posterior_norm = posterior_norm
         if predict_next and not ("forward" in priors and forward_uses_action):
             raise ValueError(
                 "predict_next rolls the forward prior p(Z_{t+1} | Z_t, A_t) one step: it needs 'forward' in priors "
@@ -550,7 +564,13 @@ class AERRModel(nn.Module):
         posterior_in = features_dim + self.action_dim + 1 + n_lags * latent_dim + n_lags
         self.linear_skip = linear_skip
         self.posterior = GaussianHead(
-            posterior_in, encoder_net_arch, latent_dim, activation_fn, latent_bound, linear_skip
+            posterior_in,
+            encoder_net_arch,
+            latent_dim,
+            activation_fn,
+            latent_bound,
+            linear_skip,
+            mean_norm=posterior_norm == "layer",
         )
         # p(X_t, C_t | Z_t): a torso, then one head per part
         self.decoder_torso = nn.Sequential(*create_mlp(latent_dim, -1, list(decoder_net_arch), activation_fn, True))

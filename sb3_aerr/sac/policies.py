@@ -20,6 +20,7 @@ from sb3_aerr.common.torch_layers import (
     CONV_LAYERS,
     DEFAULT_LAGS,
     DEFAULT_LATENT_DIM,
+    POSTERIOR_NORMS,
     PRIOR_NAMES,
     AERRCnnExtractor,
     AERRModel,
@@ -70,6 +71,7 @@ IMAGE_DEFAULTS: dict[str, Any] = dict(
     lag_loss_weight=1.0,
     obs_lags="lags",
     latent_bound=3.0,
+    posterior_norm="none",
     reward_loss_weight=0.0,
     predict_loss_weight=0.0,
     reward_warmup_steps=0,
@@ -102,6 +104,7 @@ VECTOR_DEFAULTS: dict[str, Any] = dict(
     obs_lags="lags",  # the same as lags
     conv_layers=None,  # no image part
     latent_bound=None,
+    posterior_norm="none",
     # Measured on Pendulum-V (docs/results/pomdp, sections 5 and 7): a reward head p(R_t | Z_t, A_t) asks
     # the latent for the unobserved angle. At 20k steps (3 seeds each) it lifted the score from 0.46 to
     # 0.58 at weight 1, to 0.82 at 10 and to 0.93 at 30 (10 and 30 are level within the evaluations'
@@ -250,6 +253,11 @@ class AERRPolicy(SACPolicy):
         written back and read again as context and lag targets, and nothing but the KL terms limits
         their scale, so they can grow update after update (with a calibrated likelihood the KL weighs
         little, and unbounded image fits grew the latent norm past 130)
+    :param posterior_norm: ``"layer"``: layer-normalise the posterior mean's pre-activation ``m`` (no
+        gain or bias) before the bound, so that each sample's ``m`` has unit variance over its
+        dimensions and ``b * tanh(m / b)`` keeps its slope; ``"none"``: the mean as the MLP gives it;
+        ``None``: by space. Not in the paper. With the critic's gradient into the encoder, a bounded
+        latent without it saturated at ``+-b`` (docs/results/curves_cpu)
     :param conv_dtype: Precision of the image trunk and image decoder in updates: ``"float32"`` (default),
         ``"bfloat16"`` (autocast; losses, latents and SAC stay float32) or ``"auto"`` (bfloat16 where the
         device runs it natively: CUDA with bf16, or a CPU with AMX or AVX512-BF16; else float32). Acting
@@ -383,6 +391,7 @@ class AERRPolicy(SACPolicy):
         image_shift: int = 0,
         refresh_sweep_every: int = 0,
         target_encoder_tau: float = 0.0,
+        posterior_norm: str | None = None,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"AERRPolicy needs a continuous Box action space, got {action_space}")
@@ -402,6 +411,9 @@ class AERRPolicy(SACPolicy):
                 raise ValueError(f"latent_bound must be a positive number, None or 'auto', got {latent_bound!r}")
             latent_bound = defaults["latent_bound"]
         assert latent_bound is None or isinstance(latent_bound, (int, float)), latent_bound
+        posterior_norm = defaults["posterior_norm"] if posterior_norm is None else posterior_norm
+        if posterior_norm not in POSTERIOR_NORMS:
+            raise ValueError(f"posterior_norm must be one of {POSTERIOR_NORMS} or None, got {posterior_norm!r}")
         lags, priors = validate_aerr_config(latent_dim, lags, priors)
         if share_features_extractor:
             raise ValueError("AERRPolicy: share_features_extractor does not apply, actor and critic read the latent")
@@ -518,6 +530,7 @@ class AERRPolicy(SACPolicy):
             image_channels=tuple(image_channels),
             aerr_learning_rate=aerr_learning_rate,
             latent_bound=latent_bound,
+            posterior_norm=posterior_norm,
             conv_dtype=conv_dtype,
             latent_norm=latent_norm,
             sac_input=sac_input,
@@ -553,6 +566,7 @@ class AERRPolicy(SACPolicy):
             normalize_images=normalize_images,
             image_channels=image_channels,
             latent_bound=latent_bound,
+            posterior_norm=posterior_norm,
             conv_dtype=conv_dtype,
             linear_skip=linear_skip,
             obs_lags=obs_lags,
