@@ -104,6 +104,11 @@ RoombaDock-v0:
   # against 49, 48, 27, 48, 34 (206/250); mean evaluation success over 50-100k 0.75 against 0.66; the
   # five seeds' mean evaluation first >= 0.8 at 80k against 95k; mean time to dock where docked 14.4 s
   # against 15.6 s. The worst seed 37 against 27 of 50, the best 46 against 49.
+  # posterior_norm: [measured] not used (docs/results/curves_cpu, 2026-12-22). With latent_bound=3 this
+  # config's 64-d latent saturates (82-92% of the entries within 1% of the bound in trained agents);
+  # posterior_norm='layer' keeps it graded (none there), and seeds 0-2 docked 48, 48, 39 of 50 final rooms
+  # at 100k against 46, 38, 46, time to dock 11.5-14.1 s, but seed 2 started late (mean evaluation
+  # success over 50-100k 0.75 against 0.81), which the rule set before the runs did not allow.
   # decoder_net_arch=(128,): [measured] kept (docs/results/curves_cpu, 2026-12-21). AERRPolicy's image
   # default has no hidden layer in the decoder torso since that day (sharper offline recall); here,
   # seeds 0 and 1 with () docked 39 and 44 of 50 final rooms against 46 and 38, mean evaluation success
