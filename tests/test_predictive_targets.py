@@ -11,6 +11,7 @@ from sb3_aerr import SAC
 from sb3_aerr.bench.tasks import CountingImageEnv
 from sb3_aerr.common.losses import aerr_loss, gaussian_nll
 from sb3_aerr.common.torch_layers import AERRModel
+from sb3_aerr.sac.sac import AERR_SAVE_FORMAT
 
 OBS_SPACE = spaces.Box(-10, 10, (2,), np.float32)
 ACT_SPACE = spaces.Box(-1, 1, (1,), np.float32)
@@ -266,7 +267,7 @@ def test_files_saved_before_the_reward_warmup_load_without_it(tmp_path):
     from stable_baselines3.common.save_util import load_from_zip_file, save_to_zip_file
 
     new = SAC("AERRPolicy", gym.make("Pendulum-v1"), buffer_size=200, device="cpu", policy_kwargs=dict(SMALL))
-    assert new.policy_kwargs["reward_warmup_steps"] == 10_000 and new.aerr_save_format == 3
+    assert new.policy_kwargs["reward_warmup_steps"] == 10_000 and new.aerr_save_format == AERR_SAVE_FORMAT
     # A format-2 file: the full reward weight from the first step, no warm-up key in its policy_kwargs.
     old = SAC("AERRPolicy", gym.make("Pendulum-v1"), buffer_size=200, device="cpu", policy_kwargs=dict(SMALL))
     old.save(tmp_path / "old.zip")
@@ -279,3 +280,27 @@ def test_files_saved_before_the_reward_warmup_load_without_it(tmp_path):
     assert loaded.policy.reward_warmup_steps == 0 and loaded.policy.reward_warmup(0) == 1.0
     loaded.save(tmp_path / "again.zip")  # saved again, it records the warm-up it was built with
     assert SAC.load(tmp_path / "again.zip", device="cpu").policy_kwargs["reward_warmup_steps"] == 0
+
+
+def test_files_saved_before_posterior_norm_load_without_it(tmp_path, monkeypatch):
+    from stable_baselines3.common.save_util import load_from_zip_file, save_to_zip_file
+
+    from sb3_aerr.sac import policies
+
+    old = SAC("AERRPolicy", gym.make("Pendulum-v1"), buffer_size=200, device="cpu", policy_kwargs=dict(SMALL))
+    assert old.policy_kwargs["posterior_norm"] == "none" and old.aerr_save_format == AERR_SAVE_FORMAT
+    old.save(tmp_path / "old.zip")
+    # A format-3 file: no posterior_norm key, built without the norm.
+    data, params, variables = load_from_zip_file(tmp_path / "old.zip")
+    assert data is not None
+    data["aerr_save_format"] = 3
+    data["policy_kwargs"].pop("posterior_norm")
+    save_to_zip_file(tmp_path / "format3.zip", data=data, params=params, pytorch_variables=variables)
+    monkeypatch.setitem(policies.VECTOR_DEFAULTS, "posterior_norm", "layer")  # a later version's default
+    loaded = SAC.load(tmp_path / "format3.zip", device="cpu")
+    assert not loaded.policy.aerr.posterior.mean_norm
+    assert SAC.load(tmp_path / "old.zip", device="cpu").policy_kwargs["posterior_norm"] == "none"  # recorded
+    # A new model under that default records it.
+    assert SAC(
+        "AERRPolicy", gym.make("Pendulum-v1"), buffer_size=200, device="cpu", policy_kwargs=dict(SMALL)
+    ).policy.aerr.posterior.mean_norm

@@ -90,6 +90,7 @@ LEGACY_IMAGE_DEFAULTS: dict[str, Any] = {
 # Settings added later, and what a file saved before them (AERR save format < 2) was built with.
 PRE_FORMAT2_DEFAULTS: dict[str, Any] = {"reward_loss_weight": 0.0, "predict_loss_weight": 0.0}
 PRE_FORMAT3_DEFAULTS: dict[str, Any] = {"reward_warmup_steps": 0}
+PRE_FORMAT4_DEFAULTS: dict[str, Any] = {"posterior_norm": "none"}
 VECTOR_DEFAULTS: dict[str, Any] = dict(
     latent_dim=32,
     lags=(1, 2, 4, 8),

@@ -25,6 +25,7 @@ from sb3_aerr.sac.baseline import SharedCnnSACPolicy
 from sb3_aerr.sac.policies import (
     PRE_FORMAT2_DEFAULTS,
     PRE_FORMAT3_DEFAULTS,
+    PRE_FORMAT4_DEFAULTS,
     AERRPolicy,
     resolve_lags,
     space_defaults,
@@ -49,13 +50,15 @@ SPACE_DEFAULT_KEYS: tuple[str, ...] = (
     "reward_loss_weight",
     "predict_loss_weight",
     "reward_warmup_steps",
+    "posterior_norm",
 )
-# 3: the policy_kwargs hold every space default, the reward warm-up included;
+# 4: the policy_kwargs hold every space default, posterior_norm included;
+# 3: all but posterior_norm, which was "none" (policies.PRE_FORMAT4_DEFAULTS);
 # 2: all but the warm-up, which was 0 (policies.PRE_FORMAT3_DEFAULTS);
 # 1: all but those two, which were 0 (policies.PRE_FORMAT2_DEFAULTS);
 # 0: before, when an image model's missing settings meant the defaults of then
 # (policies.LEGACY_IMAGE_DEFAULTS).
-AERR_SAVE_FORMAT = 3
+AERR_SAVE_FORMAT = 4
 
 
 class SAC(SB3SAC):
@@ -137,6 +140,8 @@ class SAC(SB3SAC):
                 defaults.update(PRE_FORMAT2_DEFAULTS)
             if save_format < 3:
                 defaults.update(PRE_FORMAT3_DEFAULTS)
+            if save_format < 4:
+                defaults.update(PRE_FORMAT4_DEFAULTS)
             trunk_layers = (self.policy_kwargs.get("features_extractor_kwargs") or {}).get("conv_layers")
             if trunk_layers is not None:  # the extractor's layers are the policy's (AERRPolicy, conv_layers)
                 defaults["conv_layers"] = trunk_layers
