@@ -1,5 +1,7 @@
 """Predictive targets of the AERR model: the reward head and the one-step prediction of ``O_{t+1}``."""
 
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -235,8 +237,20 @@ def test_sac_learns_the_reward_and_the_next_observation_and_logs_them():
     assert last["mse_reward"] < first["mse_reward"] / 5 and last["mse_predict"] < first["mse_predict"] / 5
 
 
-def test_files_saved_before_the_predictive_targets_load_without_them(tmp_path, monkeypatch):
+def as_older_format(saved: Path, out: Path, save_format: int, missing: tuple[str, ...]) -> Path:
+    """Rewrite a saved model as a file of an older AERR save format: its number, without the given policy kwargs."""
     from stable_baselines3.common.save_util import load_from_zip_file, save_to_zip_file
+
+    data, params, variables = load_from_zip_file(saved)
+    assert data is not None
+    data["aerr_save_format"] = save_format
+    for key in missing:
+        data["policy_kwargs"].pop(key)
+    save_to_zip_file(out, data=data, params=params, pytorch_variables=variables)
+    return out
+
+
+def test_files_saved_before_the_predictive_targets_load_without_them(tmp_path, monkeypatch):
 
     from sb3_aerr.sac import policies
 
@@ -247,12 +261,7 @@ def test_files_saved_before_the_predictive_targets_load_without_them(tmp_path, m
     kwargs = dict(SMALL, reward_loss_weight=0.0, predict_loss_weight=0.0)
     old = SAC("AERRPolicy", gym.make("Pendulum-v1"), buffer_size=200, device="cpu", policy_kwargs=kwargs)
     old.save(tmp_path / "old.zip")
-    data, params, variables = load_from_zip_file(tmp_path / "old.zip")
-    assert data is not None
-    data["aerr_save_format"] = 1
-    for key in ("reward_loss_weight", "predict_loss_weight"):
-        data["policy_kwargs"].pop(key)
-    save_to_zip_file(tmp_path / "format1.zip", data=data, params=params, pytorch_variables=variables)
+    as_older_format(tmp_path / "old.zip", tmp_path / "format1.zip", 1, ("reward_loss_weight", "predict_loss_weight"))
     monkeypatch.setitem(policies.VECTOR_DEFAULTS, "predict_loss_weight", 1.0)
     loaded = SAC.load(tmp_path / "format1.zip", device="cpu")
     assert loaded.policy.aerr.reward_head is None and not loaded.policy.aerr.predict_next
@@ -264,18 +273,13 @@ def test_files_saved_before_the_predictive_targets_load_without_them(tmp_path, m
 
 
 def test_files_saved_before_the_reward_warmup_load_without_it(tmp_path):
-    from stable_baselines3.common.save_util import load_from_zip_file, save_to_zip_file
 
     new = SAC("AERRPolicy", gym.make("Pendulum-v1"), buffer_size=200, device="cpu", policy_kwargs=dict(SMALL))
     assert new.policy_kwargs["reward_warmup_steps"] == 10_000 and new.aerr_save_format == AERR_SAVE_FORMAT
     # A format-2 file: the full reward weight from the first step, no warm-up key in its policy_kwargs.
     old = SAC("AERRPolicy", gym.make("Pendulum-v1"), buffer_size=200, device="cpu", policy_kwargs=dict(SMALL))
     old.save(tmp_path / "old.zip")
-    data, params, variables = load_from_zip_file(tmp_path / "old.zip")
-    assert data is not None
-    data["aerr_save_format"] = 2
-    data["policy_kwargs"].pop("reward_warmup_steps")
-    save_to_zip_file(tmp_path / "format2.zip", data=data, params=params, pytorch_variables=variables)
+    as_older_format(tmp_path / "old.zip", tmp_path / "format2.zip", 2, ("reward_warmup_steps",))
     loaded = SAC.load(tmp_path / "format2.zip", device="cpu")
     assert loaded.policy.reward_warmup_steps == 0 and loaded.policy.reward_warmup(0) == 1.0
     loaded.save(tmp_path / "again.zip")  # saved again, it records the warm-up it was built with
@@ -283,19 +287,13 @@ def test_files_saved_before_the_reward_warmup_load_without_it(tmp_path):
 
 
 def test_files_saved_before_posterior_norm_load_without_it(tmp_path, monkeypatch):
-    from stable_baselines3.common.save_util import load_from_zip_file, save_to_zip_file
-
     from sb3_aerr.sac import policies
 
     old = SAC("AERRPolicy", gym.make("Pendulum-v1"), buffer_size=200, device="cpu", policy_kwargs=dict(SMALL))
     assert old.policy_kwargs["posterior_norm"] == "none" and old.aerr_save_format == AERR_SAVE_FORMAT
     old.save(tmp_path / "old.zip")
     # A format-3 file: no posterior_norm key, built without the norm.
-    data, params, variables = load_from_zip_file(tmp_path / "old.zip")
-    assert data is not None
-    data["aerr_save_format"] = 3
-    data["policy_kwargs"].pop("posterior_norm")
-    save_to_zip_file(tmp_path / "format3.zip", data=data, params=params, pytorch_variables=variables)
+    as_older_format(tmp_path / "old.zip", tmp_path / "format3.zip", 3, ("posterior_norm",))
     monkeypatch.setitem(policies.VECTOR_DEFAULTS, "posterior_norm", "layer")  # a later version's default
     loaded = SAC.load(tmp_path / "format3.zip", device="cpu")
     assert not loaded.policy.aerr.posterior.mean_norm
