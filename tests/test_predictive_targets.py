@@ -251,7 +251,6 @@ def as_older_format(saved: Path, out: Path, save_format: int, missing: tuple[str
 
 
 def test_files_saved_before_the_predictive_targets_load_without_them(tmp_path, monkeypatch):
-
     from sb3_aerr.sac import policies
 
     new = SAC("AERRPolicy", gym.make("Pendulum-v1"), buffer_size=200, device="cpu", policy_kwargs=dict(SMALL))
@@ -273,7 +272,6 @@ def test_files_saved_before_the_predictive_targets_load_without_them(tmp_path, m
 
 
 def test_files_saved_before_the_reward_warmup_load_without_it(tmp_path):
-
     new = SAC("AERRPolicy", gym.make("Pendulum-v1"), buffer_size=200, device="cpu", policy_kwargs=dict(SMALL))
     assert new.policy_kwargs["reward_warmup_steps"] == 10_000 and new.aerr_save_format == AERR_SAVE_FORMAT
     # A format-2 file: the full reward weight from the first step, no warm-up key in its policy_kwargs.

@@ -20,7 +20,6 @@ from sb3_aerr.common.torch_layers import (
     CONV_LAYERS,
     DEFAULT_LAGS,
     DEFAULT_LATENT_DIM,
-    POSTERIOR_NORMS,
     PRIOR_NAMES,
     AERRCnnExtractor,
     AERRModel,
@@ -257,8 +256,8 @@ class AERRPolicy(SACPolicy):
     :param posterior_norm: ``"layer"``: layer-normalise the posterior mean's pre-activation ``m`` (no
         gain or bias) before the bound, so that each sample's ``m`` has unit variance over its
         dimensions and ``b * tanh(m / b)`` keeps its slope; ``"none"``: the mean as the MLP gives it;
-        ``None``: by space. Not in the paper. With the critic's gradient into the encoder, a bounded
-        latent without it saturated at ``+-b`` (docs/results/curves_cpu)
+        ``None``: by space. Not in the paper. Without it, the CPU config's bounded 64-d latent
+        saturated at ``+-b``, with or without the critic's gradient (docs/results/curves_cpu)
     :param conv_dtype: Precision of the image trunk and image decoder in updates: ``"float32"`` (default),
         ``"bfloat16"`` (autocast; losses, latents and SAC stay float32) or ``"auto"`` (bfloat16 where the
         device runs it natively: CUDA with bf16, or a CPU with AMX or AVX512-BF16; else float32). Acting
@@ -412,9 +411,7 @@ class AERRPolicy(SACPolicy):
                 raise ValueError(f"latent_bound must be a positive number, None or 'auto', got {latent_bound!r}")
             latent_bound = defaults["latent_bound"]
         assert latent_bound is None or isinstance(latent_bound, (int, float)), latent_bound
-        posterior_norm = defaults["posterior_norm"] if posterior_norm is None else posterior_norm
-        if posterior_norm not in POSTERIOR_NORMS:
-            raise ValueError(f"posterior_norm must be one of {POSTERIOR_NORMS} or None, got {posterior_norm!r}")
+        posterior_norm = defaults["posterior_norm"] if posterior_norm is None else posterior_norm  # AERRModel checks it
         lags, priors = validate_aerr_config(latent_dim, lags, priors)
         if share_features_extractor:
             raise ValueError("AERRPolicy: share_features_extractor does not apply, actor and critic read the latent")
