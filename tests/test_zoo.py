@@ -3,6 +3,7 @@
 import argparse
 import csv
 import os
+import pickle
 import subprocess
 import sys
 from pathlib import Path
@@ -460,6 +461,55 @@ def test_curves_train_resume_and_final_eval(tmp_path: Path, capsys: pytest.Captu
         curves.main([*common, "--final-eval", "-1"])
     with pytest.raises(SystemExit):
         curves.main([*common, "--final-eval", "1", "--plot"])
+
+
+def test_curves_stop_rule_one_env_and_several() -> None:
+    from sb3_aerr.bench import curves
+
+    def steps(stop: curves.StopAtNewEpisode, dones: list[list[bool]], start: int, n_envs: int) -> list[bool]:
+        out = []
+        for i, done in enumerate(dones):
+            stop.num_timesteps = start + (i + 1) * n_envs
+            stop.locals = {"dones": np.array(done)}
+            out.append(stop._on_step())
+        return out
+
+    # One env: past the target, it goes on to the end of the episode and stops on the next step.
+    one = curves.StopAtNewEpisode(target=10)
+    assert steps(one, [[False], [False], [True], [False]], start=9, n_envs=1) == [True, True, True, False]
+    # Several envs: at the first step past the target, whatever their episodes.
+    two = curves.StopAtNewEpisode(target=10)
+    assert steps(two, [[False, True], [False, False]], start=8, n_envs=2) == [True, False]
+
+
+def test_curves_several_envs_start_fresh_episodes_each_turn(tmp_path: Path) -> None:
+    from sb3_aerr.bench import curves
+
+    # learning_starts is 1000 in the CPU config: these steps only act (the turns and the buffer are tested).
+    common = ["--seeds", "0", "--eval-episodes", "1", "--out", str(tmp_path), "--tag", "two"]
+    curves.main(
+        [
+            "--methods",
+            "aerr_sac",
+            *common,
+            "--steps",
+            "60",
+            "--eval-freq",
+            "30",
+            "--params",
+            "n_envs:2",
+            "buffer_size:2000",
+        ]
+    )
+    rows = curves.load_curves(tmp_path)["aerr_sac+two"][0]
+    assert [row["steps"] for row in rows] == [32, 62]  # the first count past each target, 2 steps at a time
+    with (tmp_path / "aerr_sac+two" / "seed0" / "replay_buffer.pkl").open("rb") as f:
+        buffer = pickle.load(f)
+    assert buffer.n_envs == 2 and buffer.pos == (62 - 2 * 2) // 2  # the step dropped by each stop
+    # Turn 1 stored episodes 2 and 3 (the first learn restarts 0 and 1), turn 2 the new episodes 4 and 5.
+    assert buffer.episode_ids[:15].tolist() == [[2, 3]] * 15 and buffer.episode_ids[15:29].tolist() == [[4, 5]] * 14
+    with pytest.raises(ValueError, match="n_envs=2 with n_steps=3 needs the AERR replay buffer"):
+        curves.main(["--methods", "sac_shared", *common, "--steps", "30", "--params", "n_envs:2", "n_steps:3"])
 
 
 def test_curves_drq_trains_on_shifted_stacked_frames(tmp_path: Path) -> None:

@@ -22,9 +22,11 @@ configurations ``python -m sb3_aerr.train`` uses:
 All runs advance in turns, ``--eval-freq`` steps at a time, so that at any moment they have
 similar step counts. After each turn a run is evaluated (``--eval-episodes`` deterministic
 episodes), checkpointed (``model.zip`` and ``replay_buffer.pkl`` in ``OUT/METHOD/seedS/``) and
-one row is appended to ``OUT/METHOD/seedS/evals.csv``. Training always stops on the first step
-of a new episode, so that a checkpoint never holds half an episode; a run started again
-continues from its checkpoint (rows past it are dropped). Tensorboard logs go to ``OUT/tb``.
+one row is appended to ``OUT/METHOD/seedS/evals.csv``. With one env, training stops on the first
+step of a new episode, so that a checkpoint never holds half an episode (with ``n_envs`` > 1 in
+``--params``, at the step count: the cut episodes are closed). Each turn starts new episodes, as a
+run started again does: it continues from its checkpoint (rows past it are dropped). Tensorboard
+logs go to ``OUT/tb``.
 
 A variant of a method is named by ``--tag`` and configured by ``--params`` (rl_zoo3's
 ``-params`` syntax; ``policy_kwargs`` are merged over the config's instead of replacing them)::
@@ -74,6 +76,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_aerr import zoo
 from sb3_aerr.bench.runs import check_params, save_checkpoint
+from sb3_aerr.common.buffers import AERRReplayBuffer
 from sb3_aerr.common.callbacks import DockingStatsCallback, episode_time_to_dock
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -105,7 +108,15 @@ FIELDS = [
 
 
 class StopAtNewEpisode(BaseCallback):
-    """Stop ``learn`` on the first step of a new episode once ``target`` steps are reached."""
+    """
+    Stop ``learn`` once ``target`` steps are reached: with one env on the first step of a new
+    episode, with several envs at once (their episodes end at different steps, so some are cut).
+
+    Returning False drops the step's transition (SB3 stores it after the callback), and the envs
+    are then one step ahead of the algorithm's last observation: :func:`advance` restarts them
+    before the next ``learn`` (the AERR buffer closes cut episodes then, their last stored step
+    never sampled).
+    """
 
     def __init__(self, target: int) -> None:
         super().__init__()
@@ -113,11 +124,10 @@ class StopAtNewEpisode(BaseCallback):
         self._episode_ended = False
 
     def _on_step(self) -> bool:
-        # Returning False here drops this step's transition (SB3 stores it after the callback),
-        # which is the first step of an episode: the buffer then ends on a complete episode.
-        if self._episode_ended and self.num_timesteps > self.target:
+        dones = self.locals["dones"]
+        if self.num_timesteps > self.target and (self._episode_ended or len(dones) > 1):
             return False
-        self._episode_ended = bool(np.all(self.locals["dones"]))
+        self._episode_ended = bool(np.all(dones))
         return True
 
 
@@ -251,6 +261,12 @@ def make_run(
     result = manager.setup_experiment()
     assert result is not None
     model, _ = result
+    if model.n_envs > 1 and getattr(model, "n_steps", 1) > 1 and not isinstance(model.replay_buffer, AERRReplayBuffer):
+        # Turns cut the envs' episodes (StopAtNewEpisode); SB3's n-step windows stop at episode ends only.
+        raise ValueError(
+            f"{name}: n_envs={model.n_envs} with n_steps={model.n_steps} needs the AERR replay buffer, "
+            f"whose n-step windows stop where a turn cut an episode; got {type(model.replay_buffer).__name__}"
+        )
     eval_env = manager.create_envs(1, eval_env=True)
     eval_env.seed(10_000 + seed)
     rows = [row for row in _read_rows(directory / "evals.csv") if row["steps"] <= model.num_timesteps]
@@ -455,6 +471,8 @@ def advance(run: Run, target: int, eval_episodes: int) -> None:
             tb_log_name=run.method,
             log_interval=10,
         )
+        # The stop dropped a step the envs took: start fresh episodes next time, as a resumed run does.
+        run.model._last_obs = None
     result = evaluate(run.model, run.eval_env, eval_episodes)
     save_checkpoint(run.model, run.directory)
     run.wall_s += time.time() - start
