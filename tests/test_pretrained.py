@@ -71,11 +71,11 @@ def test_memory_cli_loads_the_memory_model(path: Path, tmp_path: Path):
 
 @pytest.mark.parametrize("path", [p for p in FILES if p.name.startswith("aerr_sac_RoombaDock")], ids=lambda p: p.name)
 def test_docking_agent_docks_as_stated(path: Path):
-    """The shipped agent in the 10 rooms `make demo` plays (README: 9 of 10; 41-42 of 50 on two other seeds)."""
+    """The shipped agent in the 10 rooms `make demo` plays (pretrained/README.md: 10 of 10; 48-50 of 50 elsewhere)."""
     from sb3_aerr.play import camera_of, load_agent, play
 
     model = load_agent(str(path))
     assert camera_of(model) == (36, 1)  # the CPU config's camera, no frame stack: the memory is the latent
     result = play(model, rooms=10, seed=2_000_000)
-    # 2 rooms of slack for another machine's arithmetic
-    assert result.docked >= 7, result.summary()
+    # 2 rooms and 2 s of slack for another machine's arithmetic (stated: 10 of 10, 11.0 s)
+    assert result.docked >= 8 and result.time_to_dock <= 13.0, result.summary()
