@@ -18,7 +18,9 @@ RoombaDock-v0:
   learning_rate: !!float 3e-4  # [SB3]
   gamma: 0.99                  # [SB3] and the env's reward shaping
   tau: 0.005                   # [SB3]
-  train_freq: 2                # [measured] one update every 2 steps halves the cost
+  n_envs: 2                    # [measured] two rooms collected side by side (docs/results/curves_cpu, 2026-12-22)
+  train_freq: 1                # [measured] one update a vector step, i.e. every 2 env steps: halves the cost
+                               # [measured] with one env and train_freq 2 (this file until 2026-12-22): see n_envs below
                                # [measured] early_train_freq=1, early_steps=25000 (one update a step
                                # until 25k): 127/150 final rooms on 3 seeds vs 130/150, 1.26x the time,
                                # still a late seed (docs/results/curves_cpu, 2026-12-21): not used
@@ -50,7 +52,6 @@ RoombaDock-v0:
     image_shift=2,
     refresh_sweep_every=1000,
     target_encoder_tau=0.05,
-    posterior_norm='layer',
   )"
   # lags and priors as the paper [paper]; latent 64 (paper 512), MLPs of 128 (AERRPolicy default
   # 512), decoder filters halved, trunk features 128 (paper-scale 512): [measured] cost above.
@@ -105,15 +106,18 @@ RoombaDock-v0:
   # against 49, 48, 27, 48, 34 (206/250); mean evaluation success over 50-100k 0.75 against 0.66; the
   # five seeds' mean evaluation first >= 0.8 at 80k against 95k; mean time to dock where docked 14.4 s
   # against 15.6 s. The worst seed 37 against 27 of 50, the best 46 against 49.
-  # posterior_norm: [measured] not in the paper (docs/results/curves_cpu, 2026-12-22). With latent_bound=3
-  # alone this config's 64-d latent saturates (82-92% of the entries within 1% of the bound in trained
-  # agents, a near-binary code whose saturated entries pass 1/50 of a gradient or less); 'layer' keeps it
-  # graded (none there). Five seeds, everything else as above, the same 50 final rooms: 48, 48, 39, 49, 47 of 50 (231/250)
-  # against 46, 38, 46, 45, 37 (212/250); mean evaluation success over 50-100k 0.81 against 0.75; the five
-  # seeds' mean evaluation first >= 0.8 at 75k against 80k; time to dock where docked 12.0 s against 14.4 s.
-  # Seed 2 started late (39/50). The rule set for seeds 0-2 alone had not allowed it (mean evaluation 0.75
-  # there against 0.81, the config's first three runs, whose seed 2 docked 2/50 when run again); the
-  # five-seed comparison, named before seeds 3 and 4 ran, did.
+  # n_envs and train_freq: [measured] (docs/results/curves_cpu, 2026-12-22): two envs collecting, one update a
+  # vector step (the same updates, batch and env steps as one env with train_freq 2). Seeds 0, 1, 2, the same
+  # 50 final rooms at 100k: 48, 46, 49 of 50 (143/150), every seed past 80%, time to dock 14.2, 14.1, 13.1 s,
+  # against 46, 38, 46 (130/150) with one env; mean evaluation success over 50-100k 0.85 against 0.81; the mean
+  # curve at 0.8 from 45k against 80k. The rule set before the runs (>= 130/150 and >= 0.81) was met. The
+  # baselines' CPU configs collect with one env.
+  # posterior_norm='layer': [measured] not used here yet (docs/results/curves_cpu, 2026-12-22). With
+  # latent_bound=3 alone this config's 64-d latent saturates (82-92% of the entries within 1% of the bound in
+  # trained agents, a near-binary code whose saturated entries pass 1/50 of a gradient or less); 'layer' keeps
+  # it graded. With one env, five seeds: 48, 48, 39, 49, 47 of 50 final rooms (231/250) against 46, 38, 46, 45,
+  # 37 (212/250), time to dock 12.0 s against 14.4 s; the shipped agent is its seed 3. With two envs it was not
+  # measured, so it is not in this file.
   # decoder_net_arch=(128,): [measured] kept (docs/results/curves_cpu, 2026-12-21). AERRPolicy's image
   # default has no hidden layer in the decoder torso since that day (sharper offline recall); here,
   # seeds 0 and 1 with () docked 39 and 44 of 50 final rooms against 46 and 38, mean evaluation success
