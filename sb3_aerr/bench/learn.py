@@ -6,7 +6,8 @@ timed in alternation (the machines are noisy: ratios in one run, not absolute fi
 
 - ``pixels``: AERR-SAC with the CPU config (``zoo_configs/aerr_sac_cpu.yml``, RoombaDock-v0 at
   36 px) against stock SB3 ``SAC("CnnPolicy")`` on 4 stacked frames with the same batch size,
-  train_freq, gradient_steps, heads and image size (``zoo_configs/sac_cpu.yml``), both built by
+  updates per env step, gradient_steps, heads and image size (``zoo_configs/sac_cpu.yml``: one env and
+  an update every 2 steps; the AERR config: two envs and an update a vector step), both built by
   rl_zoo3's ExperimentManager as ``python -m sb3_aerr.train`` builds them;
 - ``vector``: ``SAC("AERRPolicy", env)`` with its defaults against SB3 ``SAC("MlpPolicy", env)``
   with its defaults on ``Pendulum-P-v0`` (the velocity hidden; ``envs.pomdp``).
