@@ -3,7 +3,6 @@
 import argparse
 import csv
 import os
-import pickle
 import subprocess
 import sys
 from pathlib import Path
@@ -17,6 +16,7 @@ import yaml
 from rl_zoo3.hyperparams_opt import sample_sac_params
 from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.logger import configure
+from stable_baselines3.common.save_util import load_from_pkl
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import envs  # noqa: F401
@@ -503,8 +503,7 @@ def test_curves_several_envs_start_fresh_episodes_each_turn(tmp_path: Path) -> N
     )
     rows = curves.load_curves(tmp_path)["aerr_sac+two"][0]
     assert [row["steps"] for row in rows] == [32, 62]  # the first count past each target, 2 steps at a time
-    with (tmp_path / "aerr_sac+two" / "seed0" / "replay_buffer.pkl").open("rb") as f:
-        buffer = pickle.load(f)
+    buffer = load_from_pkl(tmp_path / "aerr_sac+two" / "seed0" / "replay_buffer.pkl")
     assert buffer.n_envs == 2 and buffer.pos == (62 - 2 * 2) // 2  # the step dropped by each stop
     # Turn 1 stored episodes 2 and 3 (the first learn restarts 0 and 1), turn 2 the new episodes 4 and 5.
     assert buffer.episode_ids[:15].tolist() == [[2, 3]] * 15 and buffer.episode_ids[15:29].tolist() == [[4, 5]] * 14

@@ -1,4 +1,5 @@
-"""The initial (untrained) CPU-config actor of each training seed: its deterministic actions along one fixed random walk."""
+"""The initial (untrained) actor of each training seed, the CPU config with one env and posterior_norm='layer' (as the
+layer-norm runs): its deterministic actions along one fixed random walk. Usage: python init_actor.py SEED [SEED ...]"""
 import sys, tempfile, numpy as np, torch as th, gymnasium as gym
 th.set_num_threads(1)
 import envs  # noqa
@@ -13,9 +14,10 @@ for ep in range(3):
         o, r, term, trunc, _ = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
 for seed in [int(s) for s in sys.argv[1:]]:
     with tempfile.TemporaryDirectory() as d:
-        m = curves._manager("aerr_sac", seed, d, "cpu", "RoombaDock-v0", "cpu", {})
+        params = {"n_envs": 1, "train_freq": 2, "policy_kwargs": {"posterior_norm": "layer"}}
+        m = curves._manager("aerr_sac", seed, d, "cpu", "RoombaDock-v0", "cpu", params)
         model, _ = m.setup_experiment()
-        state, acts, q = None, [], []
+        state, acts = None, []
         for o, start in obs_seq:
             a, state = model.predict(o[None], state=state, episode_start=np.array([start]), deterministic=True)
             acts.append(a[0])
