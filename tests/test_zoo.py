@@ -507,6 +507,9 @@ def test_curves_several_envs_start_fresh_episodes_each_turn(tmp_path: Path) -> N
     assert buffer.n_envs == 2 and buffer.pos == (62 - 2 * 2) // 2  # the step dropped by each stop
     # Turn 1 stored episodes 2 and 3 (the first learn restarts 0 and 1), turn 2 the new episodes 4 and 5.
     assert buffer.episode_ids[:15].tolist() == [[2, 3]] * 15 and buffer.episode_ids[15:29].tolist() == [[4, 5]] * 14
+    for bad in ("0", "1.5"):
+        with pytest.raises(ValueError, match=f"n_envs must be an integer of at least 1, got {bad}"):
+            curves.main(["--methods", "aerr_sac", *common, "--steps", "30", "--params", f"n_envs:{bad}"])
     with pytest.raises(ValueError, match="n_envs=2 with n_steps=3 needs the AERR replay buffer"):
         curves.main(["--methods", "sac_shared", *common, "--steps", "30", "--params", "n_envs:2", "n_steps:3"])
 

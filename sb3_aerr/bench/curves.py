@@ -244,6 +244,9 @@ def make_run(
     :param params: hyperparameters over the config's (``policy_kwargs`` merged)
     :return: the run
     """
+    n_envs = (params or {}).get("n_envs", 1)
+    if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
+        raise ValueError(f"{name}: n_envs must be an integer of at least 1, got {n_envs!r}")
     checkpoint = checkpoint_path(out, name, seed)
     directory = checkpoint.parent
     check_params(directory, params or {})
