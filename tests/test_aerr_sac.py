@@ -237,6 +237,21 @@ def test_learn_300_on_dict_observations():
     assert actions.shape == (2, 1) and state.latents.shape == (2, 4, 8)
 
 
+def test_learn_300_on_a_multidimensional_box():
+    # A Box of shape (2, n) (here two stacked observations) is n * 2 numbers to the decoder, as to
+    # SB3's MlpPolicy; the reconstruction used to compare [B, 2n] heads with [B, 2, n] targets.
+    env = make_vec_env(lambda: gym.wrappers.FrameStackObservation(BitMemoryEnv(episode_length=10), 2), n_envs=2, seed=0)
+    assert len(env.observation_space.shape) == 2
+    model = tiny_model(env, learning_starts=100)
+    model.learn(300)
+    assert model.policy.obs_lags == (1, 2, 4)  # the past observations are targets too
+    for name in ("aerr/recon_obs", "aerr/recall_obs"):
+        assert np.isfinite(model.logger.name_to_value[name])
+    obs = env.reset()
+    actions, state = model.predict(obs, None, np.ones(2, dtype=bool), deterministic=True)
+    assert actions.shape == (2, 1) and state.latents.shape == (2, 4, 8)
+
+
 def test_policy_save_and_load_alone(tmp_path):
     model = tiny_model(BitMemoryEnv(episode_length=10), learning_starts=30)
     model.learn(60)
