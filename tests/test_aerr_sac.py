@@ -8,6 +8,7 @@ import pytest
 import torch as th
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 import envs  # noqa: F401  (registers RoombaDock-v0)
 from sb3_aerr import SAC, AERRPolicy, AERRReplayBuffer
@@ -237,12 +238,26 @@ def test_learn_300_on_dict_observations():
     assert actions.shape == (2, 1) and state.latents.shape == (2, 4, 8)
 
 
-def test_learn_300_on_a_multidimensional_box():
-    # A Box of shape (2, n) (here two stacked observations) is n * 2 numbers to the decoder, as to
-    # SB3's MlpPolicy; the reconstruction used to compare [B, 2n] heads with [B, 2, n] targets.
+class FramesExtractor(BaseFeaturesExtractor):
+    """An extractor that needs its Box's shape (frames, n), as a 1D convolution over frames would."""
+
+    def __init__(self, observation_space: gym.spaces.Box) -> None:
+        super().__init__(observation_space, features_dim=8)
+        self.linear = th.nn.Linear(int(np.prod(observation_space.shape)), 8)
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        assert observations.shape[1:] == self._observation_space.shape, observations.shape
+        return self.linear(observations.flatten(1))
+
+
+@pytest.mark.parametrize("extractor", [None, FramesExtractor], ids=["default", "custom"])
+def test_learn_300_on_a_multidimensional_box(extractor):
+    # A Box of shape (2, n) (here two stacked observations): the decoder's head gives 2n numbers, as
+    # SB3's MlpPolicy reads them, while the trunk gets the Box's own shape. The reconstruction used to
+    # compare [B, 2n] heads with [B, 2, n] targets.
     env = make_vec_env(lambda: gym.wrappers.FrameStackObservation(BitMemoryEnv(episode_length=10), 2), n_envs=2, seed=0)
     assert len(env.observation_space.shape) == 2
-    model = tiny_model(env, learning_starts=100)
+    model = tiny_model(env, dict(features_extractor_class=extractor), learning_starts=100)
     model.learn(300)
     assert model.policy.obs_lags == (1, 2, 4)  # the past observations are targets too
     for name in ("aerr/recon_obs", "aerr/recall_obs"):

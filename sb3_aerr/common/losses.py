@@ -221,6 +221,8 @@ def aerr_loss(
     recon_obs_plain = th.zeros((), device=prev_actions.device)
     mse_obs = th.zeros((), device=prev_actions.device)
     for key, target in forward.observations.items():
+        if target.dim() != 4:  # a vector part: the head gives it flattened (a Box of shape (2, n) is 2n numbers)
+            target = target.reshape(batch, -1)
         squared_error = (decoded.observations[key] - target.float()).pow(2)
         part_likelihood = _image_likelihood(likelihood) if target.dim() == 4 else likelihood
         plain = gaussian_nll(squared_error, part_likelihood).mean()

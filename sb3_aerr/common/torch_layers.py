@@ -646,13 +646,11 @@ class AERRModel(nn.Module):
 
     # --- observations -----------------------------------------------------------------
     def preprocess(self, observations: TensorObs) -> dict[str, th.Tensor]:
-        """
-        SB3's preprocessing (images to [0, 1], one-hot), split into the decoder's parts; vector parts
-        flattened to ``[B, n]`` as the decoder's heads give them (a ``Box`` of shape ``(2, 5)`` is 10 numbers).
-        """
+        """SB3's preprocessing (images to [0, 1], one-hot), split into the decoder's parts."""
         processed = preprocess_obs(observations, self.observation_space, normalize_images=self.normalize_images)
-        parts = processed if isinstance(processed, dict) else {OBS_KEY: processed}
-        return {key: value if key in self.image_keys else value.flatten(1) for key, value in parts.items()}
+        if isinstance(processed, dict):
+            return processed
+        return {OBS_KEY: processed}
 
     def augment(self, parts: dict[str, th.Tensor]) -> dict[str, th.Tensor]:
         """The parts the trunk reads in an update: images randomly shifted (``image_shift``, training mode only)."""
