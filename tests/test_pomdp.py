@@ -236,6 +236,10 @@ def test_command_line_helpers() -> None:
     for bad_item in ("nocolon", "x.y:1", "a:undefined_name"):
         with pytest.raises(ValueError):
             bench.parse_params([bad_item])
+    # Quoted twice on a shell line, a dict expression reads as a string: refused before any run starts.
+    for bad_item in ('policy_kwargs:"dict(latent_dim=8)"', "aerr_sac.replay_buffer_kwargs:[1]"):
+        with pytest.raises(ValueError, match="must be a dict"):
+            bench.parse_params([bad_item])
     assert bench.normalised(-500.0, -1000.0, 0.0) == 0.5
     assert np.isnan(bench.normalised(-500.0, -1000.0, -1000.0))
     assert bench.budgets(20_000, 2_000) == [10_000, 20_000]

@@ -775,7 +775,7 @@ def write_summary(
 def parse_params(items: Sequence[str]) -> dict[str, Any]:
     """
     ``KEY:VALUE`` items as a dict (``VALUE`` a Python literal, or an expression over ``dict``,
-    ``list``, ``tuple``, ``nn``, ``th`` and ``np``; ``KEY`` may be ``METHOD.KEY``).
+    ``list``, ``tuple``, ``nn``, ``th`` and ``np``; ``KEY`` may be ``METHOD.KEY``; a ``*_kwargs`` value must be a dict).
 
     :raises ValueError: an item is not ``KEY:VALUE``, its value cannot be read, or its method is unknown
     """
@@ -797,6 +797,9 @@ def parse_params(items: Sequence[str]) -> dict[str, Any]:
                 raise ValueError(
                     f"--params: cannot read the value of {item!r} ({type(error).__name__}: {error})"
                 ) from error
+        if key.rpartition(".")[2].endswith("_kwargs") and not isinstance(params[key], dict):
+            # e.g. policy_kwargs:'"dict(...)"' quoted twice reads as a string, which SB3 only refuses mid-run
+            raise ValueError(f"--params item {item!r}: {key} must be a dict, got {type(params[key]).__name__}")
     return params
 
 

@@ -1,0 +1,79 @@
+"""
+One-off diagnostic of the POMDP issue (docs/results/pomdp/README.md, section 12): how well AERR's latent
+holds LunarLander-P's hidden velocities without SAC in the loop, under settings given as policy kwargs.
+
+``--steps`` steps of uniform random actions on ``LunarLanderContinuous-P-v0`` (env seeds from the
+training seed) fill the buffer, the encoder running at every step; then ``model.train`` runs in
+chunks of ``--chunk`` updates at batch 256 (SAC's updates included, as in a run; the actor does not
+act here), and after each chunk ``ll_probe.probe`` scores linear and MLP probes of ``(vx, vy, angular
+velocity)`` from ``mu_t`` on 40 held-out random-action episodes (env seeds from 3000000).
+
+    python docs/results/pomdp/ll_probe_offline.py --name defaults
+    python docs/results/pomdp/ll_probe_offline.py --name beta01 --kwargs "dict(beta=0.1)"
+
+Rows go to OUT/NAME_sSEED.jsonl (--out, default /work/notes/llprobe).
+"""
+
+import argparse
+import json
+import os
+import time
+
+import gymnasium as gym
+import torch as th
+from ll_probe import TASK, probe
+
+import envs  # noqa: F401  (registers the -P / -V ids)
+from sb3_aerr import SAC
+from sb3_aerr.memory.fit import collect
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--name", required=True)
+    parser.add_argument("--kwargs", default="{}")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--steps", type=int, default=20000)
+    parser.add_argument("--chunks", type=int, default=4)
+    parser.add_argument("--chunk", type=int, default=1500)
+    parser.add_argument("--frames", type=int, default=1, help="observations stacked as the model's input")
+    parser.add_argument("--out", default="/work/notes/llprobe")
+    args = parser.parse_args()
+    th.set_num_threads(1)
+    os.makedirs(args.out, exist_ok=True)
+    env = gym.make(TASK)
+    if args.frames > 1:
+        env = gym.wrappers.FrameStackObservation(env, args.frames)
+    kwargs = eval(args.kwargs)  # a dict literal given on the command line
+    model = SAC("AERRPolicy", env, policy_kwargs=kwargs or None, buffer_size=args.steps, seed=args.seed, device="cpu")
+    model._setup_learn(1)  # the logger and the buffer's episode bookkeeping, as learn() does
+    collect(model, env, args.steps, seed=args.seed)
+    path = os.path.join(args.out, f"{args.name}_s{args.seed}.jsonl")
+    start = time.time()
+    with open(path, "w") as out:
+        for chunk in range(args.chunks + 1):
+            if chunk:
+                model.train(gradient_steps=args.chunk, batch_size=256)
+            row = {
+                "name": args.name,
+                "kwargs": args.kwargs,
+                "updates": chunk * args.chunk,
+                "sec": round(time.time() - start, 1),
+            }
+            result = probe(model, 40, 3_000_000, random_actions=True, frames=args.frames)
+            result.pop("episode_lengths")
+            row.update(result)
+            row.update(
+                {
+                    k: round(v, 5)
+                    for k, v in model.logger.name_to_value.items()
+                    if k.startswith("aerr/mse") or k == "aerr/latent_norm"
+                }
+            )
+            out.write(json.dumps(row) + "\n")
+            out.flush()
+            print(json.dumps(row), flush=True)
+
+
+if __name__ == "__main__":
+    main()
