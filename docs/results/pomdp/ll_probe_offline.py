@@ -10,6 +10,7 @@ velocity)`` from ``mu_t`` on 40 held-out random-action episodes (env seeds from 
 
     python docs/results/pomdp/ll_probe_offline.py --name defaults
     python docs/results/pomdp/ll_probe_offline.py --name beta01 --kwargs "dict(beta=0.1)"
+    python docs/results/pomdp/ll_probe_offline.py --name floor1e-7 --min-variance 1e-7
 
 Rows go to OUT/NAME_sSEED.jsonl (--out, default /work/notes/llprobe).
 """
@@ -25,7 +26,15 @@ from ll_probe import TASK, probe
 
 import envs  # noqa: F401  (registers the -P / -V ids)
 from sb3_aerr import SAC
+from sb3_aerr.common import losses
 from sb3_aerr.memory.fit import collect
+
+
+def set_variance_floor(floor: float) -> None:
+    """Patch the calibrated variances' floor: the constant and the defaults it was bound to."""
+    losses.MIN_CALIBRATED_VARIANCE = floor
+    for function in (losses.gaussian_nll, losses.lag_nll):
+        function.__defaults__ = (*function.__defaults__[:-1], floor)
 
 
 def main() -> None:
@@ -38,8 +47,16 @@ def main() -> None:
     parser.add_argument("--chunk", type=int, default=1500)
     parser.add_argument("--frames", type=int, default=1, help="observations stacked as the model's input")
     parser.add_argument("--out", default="/work/notes/llprobe")
+    parser.add_argument(
+        "--min-variance",
+        type=float,
+        default=None,
+        help="patch the floor of every calibrated variance (losses.MIN_CALIBRATED_VARIANCE, 1e-4) for this run",
+    )
     args = parser.parse_args()
     th.set_num_threads(1)
+    if args.min_variance is not None:
+        set_variance_floor(args.min_variance)
     os.makedirs(args.out, exist_ok=True)
     env = gym.make(TASK)
     if args.frames > 1:
@@ -57,6 +74,7 @@ def main() -> None:
             row = {
                 "name": args.name,
                 "kwargs": args.kwargs,
+                "min_variance": args.min_variance,
                 "updates": chunk * args.chunk,
                 "sec": round(time.time() - start, 1),
             }
