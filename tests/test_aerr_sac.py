@@ -58,6 +58,8 @@ def test_learn_300_on_roomba_dock_two_envs(priors):
     keys = ("aerr/loss", "aerr/recon_obs", "aerr/recon_lag_4", "aerr/staleness", "aerr/latent_age")
     for key in (*keys, "aerr/buffer_latent_age", "train/critic_loss", "train/actor_loss", "train/ent_coef"):
         assert np.isfinite(logged[key]), key
+    # The largest latent norm of the call's batches, beside their mean: above it unless all norms are equal.
+    assert logged["aerr/latent_norm_max"] > logged["aerr/latent_norm"] > 0
     env.close()
 
 

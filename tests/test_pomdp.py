@@ -298,6 +298,13 @@ def _read(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
+def test_logged_scalars_reduce_a_max_by_max() -> None:
+    scalars = bench.LoggerScalars()
+    scalars.values["aerr/latent_norm"] = [1.0, 3.0]
+    scalars.values["aerr/latent_norm_max"] = [2.0, 9.0, 4.0]  # each train() call's largest
+    assert scalars.means() == {"aerr/latent_norm": 2.0, "aerr/latent_norm_max": 9.0}
+
+
 def test_end_to_end_resume_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "pomdp"
     common = ["--tasks", "Pendulum-P-v0", "--seeds", "0", "--eval-freq", "100", "--eval-episodes", "1"]
@@ -318,8 +325,9 @@ def test_end_to_end_resume_and_plot(tmp_path: Path, capsys: pytest.CaptureFixtur
             assert (directory / name).is_file()
         aerr_columns = {k for k in rows[0] if k.startswith("aerr/")}
         if method == "aerr_sac":
-            assert {"aerr/staleness", "aerr/latent_norm"} <= aerr_columns
+            assert {"aerr/staleness", "aerr/latent_norm", "aerr/latent_norm_max"} <= aerr_columns
             assert all(np.isfinite(float(r["aerr/latent_norm"])) for r in rows)
+            assert all(float(r["aerr/latent_norm_max"]) > float(r["aerr/latent_norm"]) for r in rows)
         else:
             assert not aerr_columns
     first = _read(runs["sac_masked"] / "evals.csv")

@@ -345,8 +345,11 @@ class LoggerScalars(BaseCallback):
                 self.values[key].append(float(value))
 
     def means(self) -> dict[str, float]:
-        """The mean of each collected scalar."""
-        return {key: float(np.mean(values)) for key, values in sorted(self.values.items())}
+        """The mean of each collected scalar, and the largest value of one named ``*_max``."""
+        return {
+            key: float(np.max(values) if key.endswith("_max") else np.mean(values))
+            for key, values in sorted(self.values.items())
+        }
 
 
 def evaluate(model: BaseAlgorithm, env: VecEnv, n_episodes: int) -> list[float]:

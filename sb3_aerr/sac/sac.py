@@ -425,7 +425,11 @@ class SAC(SB3SAC):
                 logs[f"aerr/{name}"].append(value.detach())
             logs["aerr/staleness"].append(stale.mean())
             logs["aerr/latent_age"].append(data.latent_ages.float().mean())
-            logs["aerr/latent_norm"].append(latents.detach().norm(dim=1).mean())
+            latent_norms = latents.detach().norm(dim=1)  # [B]
+            logs["aerr/latent_norm"].append(latent_norms.mean())
+            # The largest in the call (a "_max" name is reduced by max): an unbounded latent that explodes on
+            # a few rare states (docs/results/pomdp, section 13) hardly moves the mean.
+            logs["aerr/latent_norm_max"].append(latent_norms.max())
             logs["aerr/posterior_std"].append(out.posterior.log_std.detach().exp().mean())
             logs["train/critic_loss"].append(critic_loss.detach())
             logs["train/actor_loss"].append(actor_loss.detach())
@@ -437,7 +441,13 @@ class SAC(SB3SAC):
         if policy.reward_warmup_steps > 0:
             self.logger.record("aerr/reward_weight", reward_weight)
         names = list(logs)
-        means = th.stack([th.stack(logs[name]).float().mean() for name in names]).tolist()  # one sync
+        reduced = [th.stack(logs[name]).float() for name in names]
+        means = th.stack(
+            [
+                values.max() if name.endswith("_max") else values.mean()
+                for name, values in zip(names, reduced, strict=True)
+            ]
+        ).tolist()  # one sync
         for name, value in zip(names, means, strict=True):
             self.logger.record(name, value)
 
