@@ -83,6 +83,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecFrameStack
 from envs.pomdp import POMDP_TASKS, base_env_id, import_base_dependency, register_pomdp_envs
 from sb3_aerr import SAC as AERRSAC
 from sb3_aerr.bench.runs import check_params, save_checkpoint
+from sb3_aerr.sac.sac import reduced_by_max
 
 #: Method name -> label in tables and figures.
 METHODS: dict[str, str] = {
@@ -345,9 +346,9 @@ class LoggerScalars(BaseCallback):
                 self.values[key].append(float(value))
 
     def means(self) -> dict[str, float]:
-        """The mean of each collected scalar, and the largest value of one named ``*_max``."""
+        """The mean of each collected scalar, or its largest value where SAC reduces it so (``reduced_by_max``)."""
         return {
-            key: float(np.max(values) if key.endswith("_max") else np.mean(values))
+            key: float(np.max(values) if reduced_by_max(key) else np.mean(values))
             for key, values in sorted(self.values.items())
         }
 

@@ -61,6 +61,11 @@ SPACE_DEFAULT_KEYS: tuple[str, ...] = (
 AERR_SAVE_FORMAT = 4
 
 
+def reduced_by_max(name: str) -> bool:
+    """Whether a logged scalar is reduced by its largest value (a name ending in ``_max``), not its mean."""
+    return name.endswith("_max")
+
+
 class SAC(SB3SAC):
     """
     Soft Actor-Critic with Auto-Encoding Recurrent Representations (AERR).
@@ -427,7 +432,7 @@ class SAC(SB3SAC):
             logs["aerr/latent_age"].append(data.latent_ages.float().mean())
             latent_norms = latents.detach().norm(dim=1)  # [B]
             logs["aerr/latent_norm"].append(latent_norms.mean())
-            # The largest in the call (a "_max" name is reduced by max): an unbounded latent that explodes on
+            # The largest in the call (reduced_by_max): an unbounded latent that explodes on
             # a few rare states (docs/results/pomdp, section 13) hardly moves the mean.
             logs["aerr/latent_norm_max"].append(latent_norms.max())
             logs["aerr/posterior_std"].append(out.posterior.log_std.detach().exp().mean())
@@ -440,15 +445,11 @@ class SAC(SB3SAC):
         self.logger.record("aerr/buffer_latent_age", self.replay_buffer.mean_latent_age())
         if policy.reward_warmup_steps > 0:
             self.logger.record("aerr/reward_weight", reward_weight)
-        names = list(logs)
-        reduced = [th.stack(logs[name]).float() for name in names]
-        means = th.stack(
-            [
-                values.max() if name.endswith("_max") else values.mean()
-                for name, values in zip(names, reduced, strict=True)
-            ]
+        stacked = {name: th.stack(values).float() for name, values in logs.items()}
+        reduced = th.stack(
+            [values.max() if reduced_by_max(name) else values.mean() for name, values in stacked.items()]
         ).tolist()  # one sync
-        for name, value in zip(names, means, strict=True):
+        for name, value in zip(stacked, reduced, strict=True):
             self.logger.record(name, value)
 
     def _refresh_run(self, rows: np.ndarray, env_indices: np.ndarray, length: int) -> None:

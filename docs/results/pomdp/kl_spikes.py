@@ -30,6 +30,8 @@ def main() -> None:
     model = SAC.load(args.run / "model.zip", device="cpu")
     model.load_replay_buffer(args.run / "replay_buffer.pkl")
     buffer, aerr = model.replay_buffer, model.policy.aerr
+    if buffer.n_envs != 1:  # the rows below are read from env column 0 only
+        raise SystemExit(f"kl_spikes.py reads a one-env buffer; {args.run} has {buffer.n_envs} env columns")
     rows_all = np.arange(buffer.size())
     rows_all = rows_all[buffer._has_successor(rows_all, np.zeros_like(rows_all))]  # the steps sample_steps can draw
     size = len(rows_all)
