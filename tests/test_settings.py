@@ -59,7 +59,7 @@ def test_vector_model_uses_the_vector_defaults_and_saves_them(tmp_path):
 def test_objective_defaults_by_space():
     vector = SAC("AERRPolicy", "Pendulum-P-v0", buffer_size=500, device="cpu").policy
     assert vector.likelihood == "calibrated_dims" and vector.loss_weights["lag_loss_weight"] == 0.05
-    assert vector.obs_lags == vector.lags == (1, 2, 4, 8) and vector.aerr.latent_bound is None
+    assert vector.obs_lags == vector.lags == (1, 2, 4, 8) and vector.aerr.latent_bound == 10.0
     assert vector.loss_weights["reward_loss_weight"] == 30.0 and vector.aerr.reward_head is not None
     assert vector.reward_warmup_steps == 10_000 and vector.reward_warmup(5_000) == 0.5
     assert vector.loss_weights["predict_loss_weight"] == 0.0 and not vector.aerr.predict_next
@@ -222,6 +222,36 @@ def test_a_model_saves_its_resolved_defaults_and_old_image_files_load_as_built(t
     loaded.save(tmp_path / "again.zip")  # saved again, it records its settings in full
     again = SAC.load(tmp_path / "again.zip", device="cpu").policy_kwargs["conv_layers"]
     assert validate_conv_layers(again) == validate_conv_layers(LEGACY_IMAGE_DEFAULTS["conv_layers"])
+
+
+def test_old_vector_files_load_unbounded_as_built(tmp_path):
+    from stable_baselines3.common.save_util import load_from_zip_file, save_to_zip_file
+
+    from sb3_aerr.sac.policies import LEGACY_VECTOR_DEFAULTS
+
+    assert LEGACY_VECTOR_DEFAULTS["latent_bound"] is None != VECTOR_DEFAULTS["latent_bound"]
+    # A format-0 file (pretrained/aerr_sac_Pendulum-P-v0.zip is one): built unbounded, without the heads
+    # (later settings), and saved with none of the settings in its policy kwargs.
+    built = dict(latent_bound=None, reward_loss_weight=0.0, reward_warmup_steps=0)
+    old = SAC("AERRPolicy", "Pendulum-P-v0", buffer_size=200, device="cpu", policy_kwargs=built, seed=0)
+    old.save(tmp_path / "old.zip")
+    data, params, variables = load_from_zip_file(tmp_path / "old.zip")
+    assert data is not None
+    data.pop("aerr_save_format")
+    data["policy_kwargs"] = {"use_sde": False}
+    save_to_zip_file(tmp_path / "format0.zip", data=data, params=params, pytorch_variables=variables)
+    loaded = SAC.load(tmp_path / "format0.zip", device="cpu")
+    assert loaded.policy.aerr.latent_bound is None and loaded.policy_kwargs["latent_bound"] is None
+    for a, b in zip(loaded.policy.parameters(), old.policy.parameters(), strict=True):
+        assert th.equal(a, b)
+    obs = np.random.default_rng(0).uniform(-1, 1, (5, 2)).astype(np.float32) * 40  # large, where the bound acts
+    state_old = state_new = None
+    for ob in obs:
+        action_old, state_old = old.predict(ob[None], state=state_old, deterministic=True)
+        action_new, state_new = loaded.predict(ob[None], state=state_new, deterministic=True)
+        np.testing.assert_array_equal(action_old, action_new)
+    # A new vector model is bounded.
+    assert SAC("AERRPolicy", "Pendulum-P-v0", buffer_size=200, device="cpu").policy.aerr.latent_bound == 10.0
 
 
 @pytest.mark.parametrize("name", ["refresh_run", "refresh_sweep_every"])

@@ -103,7 +103,13 @@ VECTOR_DEFAULTS: dict[str, Any] = dict(
     lag_loss_weight=0.05,
     obs_lags="lags",  # the same as lags
     conv_layers=None,  # no image part
-    latent_bound=None,
+    # Measured on LunarLander-P and both Pendulum tasks (docs/results/pomdp, sections 13-15, two seeds
+    # each): unbounded, one LunarLander-P latent grew through its own recurrence to a norm of 1639 and
+    # the run collapsed; 10 * tanh(m / 10) held the stored norms under 16 there and scored -45 over
+    # 30k-60k against -116 unbounded, level on Pendulum-V (-177 against -174 at 20k) and Pendulum-P.
+    # A bound of 3 slowed Pendulum-V (-255). Until 2026-12-22 vectors were unbounded (None); files saved
+    # before AERR save format 1 load so (LEGACY_VECTOR_DEFAULTS), later files record their own.
+    latent_bound=10.0,
     posterior_norm="none",
     # Measured on Pendulum-V (docs/results/pomdp, sections 5 and 7): a reward head p(R_t | Z_t, A_t) asks
     # the latent for the unobserved angle. At 20k steps (3 seeds each) it lifted the score from 0.46 to
@@ -118,6 +124,10 @@ VECTOR_DEFAULTS: dict[str, Any] = dict(
     reward_warmup_steps=10_000,
     predict_loss_weight=0.0,
 )
+
+# What vector models were built with before the bound: a format-0 file (no settings in its
+# policy_kwargs) loads unbounded.
+LEGACY_VECTOR_DEFAULTS: dict[str, Any] = {**VECTOR_DEFAULTS, "latent_bound": None}
 
 
 def has_image(observation_space: spaces.Space, normalize_images: bool = True) -> bool:
@@ -134,12 +144,12 @@ def space_defaults(
     image layers and the reconstruction objective): :data:`IMAGE_DEFAULTS` when it holds an image,
     else :data:`VECTOR_DEFAULTS`.
 
-    :param legacy: for images, :data:`LEGACY_IMAGE_DEFAULTS` (what checkpoints saved before these
-        defaults were built with)
+    :param legacy: :data:`LEGACY_IMAGE_DEFAULTS` or :data:`LEGACY_VECTOR_DEFAULTS` (what checkpoints
+        saved before AERR save format 1 were built with)
     """
     if has_image(observation_space, normalize_images):
         return dict(LEGACY_IMAGE_DEFAULTS if legacy else IMAGE_DEFAULTS)
-    return dict(VECTOR_DEFAULTS)
+    return dict(LEGACY_VECTOR_DEFAULTS if legacy else VECTOR_DEFAULTS)
 
 
 def resolve_lags(
@@ -249,10 +259,11 @@ class AERRPolicy(SACPolicy):
     :param image_channels: Filters of the image decoder's transposed convs
     :param aerr_learning_rate: Learning rate of the VAE; ``None`` follows ``lr_schedule``
     :param latent_bound: Bound ``b`` of the posterior mean, ``mu = b * tanh(m / b)``; ``None`` leaves it
-        unbounded; ``"auto"``: by space (3 for images, unbounded for vectors). Refreshed latents are
+        unbounded; ``"auto"``: by space (3 for images, 10 for vectors). Refreshed latents are
         written back and read again as context and lag targets, and nothing but the KL terms limits
         their scale, so they can grow update after update (with a calibrated likelihood the KL weighs
-        little, and unbounded image fits grew the latent norm past 130)
+        little: unbounded image fits grew the latent norm past 130, and a LunarLander-P latent exploded
+        through its own recurrence to 1639)
     :param posterior_norm: ``"layer"``: layer-normalise the posterior mean's pre-activation ``m`` (no
         gain or bias) before the bound, so that each sample's ``m`` has unit variance over its
         dimensions and ``b * tanh(m / b)`` keeps its slope; ``"none"``: the mean as the MLP gives it;
