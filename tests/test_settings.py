@@ -225,21 +225,17 @@ def test_a_model_saves_its_resolved_defaults_and_old_image_files_load_as_built(t
 
 
 def test_old_vector_files_load_unbounded_as_built(tmp_path):
-    from stable_baselines3.common.save_util import load_from_zip_file, save_to_zip_file
-
     from sb3_aerr.sac.policies import LEGACY_VECTOR_DEFAULTS
+    from sb3_aerr.sac.sac import SPACE_DEFAULT_KEYS
+    from tests.test_predictive_targets import as_older_format
 
     assert LEGACY_VECTOR_DEFAULTS["latent_bound"] is None != VECTOR_DEFAULTS["latent_bound"]
     # A format-0 file (pretrained/aerr_sac_Pendulum-P-v0.zip is one): built unbounded, without the heads
-    # (later settings), and saved with none of the settings in its policy kwargs.
+    # (later settings), and saved with none of the settings in its policy kwargs ({"use_sde": False} left).
     built = dict(latent_bound=None, reward_loss_weight=0.0, reward_warmup_steps=0)
     old = SAC("AERRPolicy", "Pendulum-P-v0", buffer_size=200, device="cpu", policy_kwargs=built, seed=0)
     old.save(tmp_path / "old.zip")
-    data, params, variables = load_from_zip_file(tmp_path / "old.zip")
-    assert data is not None
-    data.pop("aerr_save_format")
-    data["policy_kwargs"] = {"use_sde": False}
-    save_to_zip_file(tmp_path / "format0.zip", data=data, params=params, pytorch_variables=variables)
+    as_older_format(tmp_path / "old.zip", tmp_path / "format0.zip", 0, SPACE_DEFAULT_KEYS)
     loaded = SAC.load(tmp_path / "format0.zip", device="cpu")
     assert loaded.policy.aerr.latent_bound is None and loaded.policy_kwargs["latent_bound"] is None
     for a, b in zip(loaded.policy.parameters(), old.policy.parameters(), strict=True):
