@@ -15,6 +15,7 @@ from sb3_aerr.common.type_aliases import AERREncoderInputs, AERRReplayBufferSamp
 
 # Row counter of a row never written: far from any real counter minus a lag.
 _UNWRITTEN = np.iinfo(np.int64).min // 2
+RECALL_DRAWS: tuple[str, ...] = ("lags", "steps")
 
 
 class AERRReplayBuffer(ReplayBuffer):
@@ -54,6 +55,10 @@ class AERRReplayBuffer(ReplayBuffer):
         ``O_{t-k}``, the recall targets of ``AERRPolicy(obs_lags=...)``: the vector parts at every
         such lag, and one frame of each image part a sample, at a lag drawn uniformly among those
         stored in the same episode
+    :param recall_draw: how the past frame of image parts is drawn: ``"lags"``, at a lag of ``obs_lags``
+        stored in the same episode; ``"steps"``, at any step back from 1 to the longest obs lag stored in the
+        same episode (``AERRPolicy(recall_chain=...)``), uniformly. Samples carry the step back in
+        ``past_image_steps``
     :param n_steps: length of the n-step return of the TD target (as SB3's ``NStepReplayBuffer``):
         samples carry ``sum_{i<m} gamma^i R_{t+i}``, ``gamma^m`` and the bootstrap step ``t + m``,
         where the window of ``m <= n_steps`` steps stops at an episode end and before a step whose
@@ -78,6 +83,7 @@ class AERRReplayBuffer(ReplayBuffer):
         obs_lags: Sequence[int] = (),
         n_steps: int = 1,
         gamma: float = 0.99,
+        recall_draw: str = "lags",
     ) -> None:
         # BaseBuffer's set-up only: ReplayBuffer's would allocate a second observation array.
         BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs=n_envs)
@@ -90,6 +96,9 @@ class AERRReplayBuffer(ReplayBuffer):
         self._obs_lag_index = np.array([list(self.lags).index(k) for k in self.obs_lags], dtype=np.int64)
         self._recall_images = recall_image_keys(observation_space) if self.obs_lags else ()
         self._recall_vectors = bool(self.obs_lags) and recall_dim(observation_space) > 0
+        if recall_draw not in RECALL_DRAWS:
+            raise ValueError(f"recall_draw must be one of {RECALL_DRAWS}, got {recall_draw!r}")
+        self.recall_draw = recall_draw
         self.buffer_size = max(buffer_size // n_envs, 1)
         max_lag = int(self.lags[-1])
         if self.buffer_size < max_lag + 2:
@@ -131,6 +140,7 @@ class AERRReplayBuffer(ReplayBuffer):
         # Buffers pickled before image recall: their obs_lags were vector parts only.
         state.setdefault("_recall_images", ())
         state.setdefault("_recall_vectors", bool(state.get("obs_lags", ())))
+        state.setdefault("recall_draw", "lags")  # buffers pickled before recall chains
         state.setdefault("n_steps", 1)  # buffers pickled before n-step returns
         state.setdefault("gamma", 0.99)
         self.__dict__.update(state)
@@ -383,6 +393,14 @@ class AERRReplayBuffer(ReplayBuffer):
         known = present | ~in_episode
         return latents, present, known
 
+    def _stored_steps_back(self, rows: np.ndarray, envs: np.ndarray, most: int) -> np.ndarray:
+        """How many of ``t - 1, ..., t - most`` are stored in ``t``'s episode, back to the first that is not ``[B]``."""
+        back = np.arange(1, most + 1)  # [S]
+        lag_rows = (rows[:, None] - back[None, :]) % self.buffer_size  # [B, S]
+        in_episode = self.episode_steps[rows, envs][:, None] >= back[None, :]
+        present = in_episode & (self.row_counter[lag_rows] == self.row_counter[rows][:, None] - back[None, :])
+        return np.cumprod(present, axis=1).sum(1)
+
     def observations_at(self, rows: np.ndarray, envs: np.ndarray) -> np.ndarray | dict[str, np.ndarray]:
         """Stored ``O_t`` of the given steps."""
         return self._join({key: array[rows, envs] for key, array in self.observations.items()})
@@ -419,15 +437,22 @@ class AERRReplayBuffer(ReplayBuffer):
             )  # [B, Lo, O]
             past_obs = self.to_torch((flat * past_known_np[..., None]).astype(np.float32))
             past_known = self.to_torch(past_known_np.astype(np.float32))
-        past_images, past_image_lags, past_images_known = None, None, None
+        past_images, past_image_lags, past_image_steps, past_images_known = None, None, None, None
         if self._recall_images:
-            # one stored lag a sample, uniformly among those in the same episode
-            n_stored = past_known_np.sum(1)  # [B]
-            draw = np.floor(np.random.random(len(rows)) * n_stored)  # [B], in [0, n_stored)
-            choice = np.argmax(np.cumsum(past_known_np, 1) > draw[:, None], axis=1)  # [B], position in obs_lags
-            drawn = n_stored > 0
-            choice[~drawn] = 0
-            frame_rows = (rows - self.lags[self._obs_lag_index][choice]) % self.buffer_size  # [B]
+            if self.recall_draw == "lags":  # one stored lag a sample, uniformly among those in the same episode
+                n_stored = past_known_np.sum(1)  # [B]
+                draw = np.floor(np.random.random(len(rows)) * n_stored)  # [B], in [0, n_stored)
+                choice = np.argmax(np.cumsum(past_known_np, 1) > draw[:, None], axis=1)  # [B], position in obs_lags
+                drawn = n_stored > 0
+                choice[~drawn] = 0
+                steps = self.lags[self._obs_lag_index][choice]  # [B]
+            else:  # one step back s a sample, uniformly in 1 .. the longest obs lag, stored in the same episode
+                stored = self._stored_steps_back(rows, envs, int(max(self.obs_lags)))  # [B]
+                steps = 1 + np.floor(np.random.random(len(rows)) * stored).astype(np.int64)  # [B], in [1, stored]
+                drawn = stored > 0
+                steps[~drawn] = 1
+                choice = np.zeros(len(rows), dtype=np.int64)
+            frame_rows = (rows - steps) % self.buffer_size  # [B]
             frames = self._split(self._normalize_obs(self.observations_at(frame_rows, envs), env))
             past_images = {
                 key or OBS_KEY: self.to_torch(value * drawn.reshape(-1, *([1] * (value.ndim - 1))).astype(value.dtype))
@@ -435,6 +460,7 @@ class AERRReplayBuffer(ReplayBuffer):
                 if (key or OBS_KEY) in self._recall_images
             }
             past_image_lags = th.as_tensor(choice, dtype=th.long, device=self.device)
+            past_image_steps = th.as_tensor(steps, dtype=th.long, device=self.device)
             past_images_known = self.to_torch(drawn.astype(np.float32))
         obs = self._normalize_obs(self.observations_at(rows, envs), env)
         next_obs = self._normalize_obs(self.next_observations_at(rows, envs), env)
@@ -490,6 +516,7 @@ class AERRReplayBuffer(ReplayBuffer):
             past_observations_known=past_known,
             past_images=past_images,
             past_image_lags=past_image_lags,
+            past_image_steps=past_image_steps,
             past_images_known=past_images_known,
             returns=returns,
             discounts=discounts,

@@ -262,6 +262,8 @@ class AERRCnnExtractor(BaseFeaturesExtractor):
 
 LATENT_NORMS: tuple[str, ...] = ("none", "batch", "layer")
 POSTERIOR_NORMS: tuple[str, ...] = ("none", "layer")
+# How a past frame's recall target is reached from Z_t in an update (AERRModel(recall_chain=...)).
+RECALL_CHAINS: tuple[str, ...] = ("none", "jump", "step", "both")
 
 
 class LatentExtractor(BaseFeaturesExtractor):
@@ -500,6 +502,13 @@ class AERRModel(nn.Module):
     :param predict_next: decode the forward prior's mean of ``Z_{t+1}`` given ``(Z_t, A_t)`` into
         ``O_{t+1}`` (vector parts; see ``AERRPolicy(predict_loss_weight=...)``); needs the forward prior
         with the action
+    :param recall_chain: how the past frame ``O_{t-s}`` that an update recalls (image parts with ``obs_lags``)
+        is reached from ``Z_t``: ``"none"``, one hop of the lag-``k`` head for a drawn lag ``k`` (``s = k``);
+        ``"jump"``, any step back ``s`` up to the longest obs lag through the lag heads' means, largest lags
+        first, as :func:`~sb3_aerr.memory.recall.recall` reaches it with ``jump=True``; ``"step"``, ``s`` hops
+        of the lag-1 head, as ``recall`` walks step by step; ``"both"``: the first half of the recalled
+        samples jump, the others step. The gradient runs back along the hops into ``Z_t`` (within the one
+        time step: no BPTT through the encoder). See :meth:`recall_chain_latents`
     :param image_shift: in training mode, the trunk reads each image part shifted by a random whole
         number of pixels in ``[-image_shift, image_shift]`` per sample and axis (DrQ's random shift,
         :func:`~sb3_aerr.common.augment.random_shift`), while the decoder's targets stay the unshifted
@@ -531,8 +540,12 @@ class AERRModel(nn.Module):
         reward_uses_obs: bool = False,
         image_shift: int = 0,
         posterior_norm: str = "none",
+        recall_chain: str = "none",
     ) -> None:
         super().__init__()
+        if recall_chain not in RECALL_CHAINS:
+            raise ValueError(f"recall_chain must be one of {RECALL_CHAINS}, got {recall_chain!r}")
+        self.recall_chain = recall_chain
         lags, priors = validate_aerr_config(latent_dim, lags, priors)
         if posterior_norm not in POSTERIOR_NORMS:
             raise ValueError(f"posterior_norm must be one of {POSTERIOR_NORMS}, got {posterior_norm!r}")
@@ -600,6 +613,10 @@ class AERRModel(nn.Module):
         self.recall_dim = recall_dim(observation_space) if self.obs_lags else 0
         # Image parts recalled through the lag head and the image decoder: p(O_{t-k} | Z_{t-k}), Z_{t-k} ~ p(. | Z_t)
         self.recall_image_keys = recall_image_keys(observation_space) if self.obs_lags else ()
+        if recall_chain != "none" and not self.recall_image_keys:
+            raise ValueError(
+                f"recall_chain={recall_chain!r} chains the recall of past frames: it needs an image part and obs_lags"
+            )
         self._obs_lag_positions = [lags.index(k) for k in self.obs_lags]  # where each obs lag sits in lags
         if self.recall_dim:  # p(O_{t-k} | Z_t) for k in obs_lags, the vector parts flattened and joined
             self.recall_head = nn.Linear(hidden, len(self.obs_lags) * self.recall_dim)
@@ -738,6 +755,39 @@ class AERRModel(nn.Module):
             recalled = recalled.view(-1, len(self.obs_lags), self.recall_dim)  # [B, Lo, O]
         return AERRDecoded(observations, actions, self.first_head(hidden), lags, recalled)
 
+    def lag_mean(self, latents: th.Tensor, lag: int) -> th.Tensor:
+        """The mean of ``p(Z_{t-k} | Z_t)`` for one lag ``k`` alone (one hop of recall), ``[B, D]``."""
+        rows = slice(self.lags.index(lag) * self.latent_dim, (self.lags.index(lag) + 1) * self.latent_dim)
+        mean = F.linear(self.decoder_torso(latents), self.lag_head.weight[rows], self.lag_head.bias[rows])
+        if "lags" in self.decoder_skips:
+            skip = self.decoder_skips["lags"]
+            assert isinstance(skip, nn.Linear)
+            mean = mean + F.linear(latents, skip.weight[rows], None if skip.bias is None else skip.bias[rows])
+        return mean
+
+    def recall_chain_latents(self, latents: th.Tensor, steps: th.Tensor, jump: th.Tensor) -> th.Tensor:
+        """
+        ``Z_{t-s}`` reached from ``Z_t`` by hops of the lag heads' means, each sample its own ``s``:
+        where ``jump`` is set, the largest lags first (``37 = 32 + 4 + 1``, the path of
+        :func:`~sb3_aerr.memory.recall.recall` with ``jump=True``), elsewhere ``s`` hops of the lag-1 head
+        (``jump=False``). The graph runs along the hops.
+
+        :param latents: ``Z_t`` ``[n, D]``
+        :param steps: steps back ``s >= 0`` ``[n]`` (long)
+        :param jump: ``[n]`` (bool)
+        :return: ``[n, D]``
+        """
+        assert steps.shape == jump.shape == latents.shape[:1], (steps.shape, jump.shape, latents.shape)
+        rest, counts = steps.clone(), {}
+        for lag in sorted(self.lags, reverse=True):  # hops of each lag, per sample [n]
+            counts[lag] = th.where(jump, rest // lag, rest if lag == 1 else th.zeros_like(rest))
+            rest = rest - counts[lag] * lag
+        most = th.stack([counts[lag].max() for lag in counts]).tolist()  # one host sync: the hops to run
+        for (lag, count), hops in zip(counts.items(), most, strict=True):
+            for hop in range(int(hops)):
+                latents = th.where((count > hop).unsqueeze(1), self.lag_mean(latents, lag), latents)
+        return latents
+
     def _skip(self, name: str, mean: th.Tensor, latents: th.Tensor) -> th.Tensor:
         """A decoder mean plus its linear path from ``Z_t``, where there is one."""
         return mean + self.decoder_skips[name](latents) if name in self.decoder_skips else mean
@@ -767,6 +817,7 @@ class AERRModel(nn.Module):
         context_mask: th.Tensor,
         recall_lags: th.Tensor | None = None,
         actions: th.Tensor | None = None,
+        recall_steps: th.Tensor | None = None,
     ) -> AERRForward:
         """
         One AERR step on a batch of single time steps: encode, sample ``Z_t`` by the
@@ -777,6 +828,9 @@ class AERRModel(nn.Module):
             ``k`` whose frame ``O_{t-k}`` each of the first ``n <= B`` samples recalls ``[n]`` (long); the lag
             head's mean of ``Z_{t-k}`` is decoded by the image decoders into ``AERRForward.recalled_images``
             ``[n, C, H, W]``
+        :param recall_steps: with ``recall_chain`` other than ``"none"``: the step back ``s`` of the frame
+            ``O_{t-s}`` that each of the first ``n`` samples recalls ``[n]`` (long), in place of ``recall_lags``;
+            ``Z_{t-s}`` is :meth:`recall_chain_latents` of the sampled ``Z_t``
         :param actions: ``A_t`` ``[B, A]``, for the reward head and the one-step prediction (where enabled)
         """
         assert not context.requires_grad, "the context C_t is replay data; it must not carry a graph"
@@ -791,7 +845,21 @@ class AERRModel(nn.Module):
             priors["associative"] = self.associative_prior(features)
         decoded = self.decode(latents)
         recalled_images = None
-        if self.recall_image_keys and recall_lags is not None:
+        if self.recall_image_keys and self.recall_chain != "none":
+            if recall_steps is None:
+                raise ValueError(f"recall_chain={self.recall_chain!r} recalls O_{{t-s}}: pass recall_steps")
+            assert recall_steps.dim() == 1 and len(recall_steps) <= len(latents), recall_steps.shape
+            n = len(recall_steps)
+            index = th.arange(n, device=latents.device)
+            jump = (
+                index < (n + 1) // 2
+                if self.recall_chain == "both"
+                else th.full_like(index, self.recall_chain == "jump", dtype=th.bool)
+            )
+            recalled_images = self.decode_images(
+                self.recall_chain_latents(latents[:n], recall_steps, jump)
+            )  # Z_{t-s} [n, D]
+        elif self.recall_image_keys and recall_lags is not None:
             assert recall_lags.dim() == 1 and len(recall_lags) <= len(latents), recall_lags.shape
             positions = th.as_tensor(self._obs_lag_positions, device=latents.device)[recall_lags]  # [n]
             lag_latents = decoded.lags[th.arange(len(positions), device=latents.device), positions]  # Z_{t-k} [n, D]

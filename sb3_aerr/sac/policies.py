@@ -317,6 +317,13 @@ class AERRPolicy(SACPolicy):
         decoded as a recall target (image parts with ``obs_lags``); the term is the mean over those
         samples, so its expected gradient is the same and only its variance grows. The extra decoder
         pass then costs that fraction of a full one
+    :param recall_chain: How the past frame that an update recalls (image parts with ``obs_lags``) is
+        reached from ``Z_t``: ``"none"``, one hop of the lag-``k`` head for a drawn lag ``k``; ``"jump"``, any
+        step back ``s`` up to the longest obs lag through the lag heads, largest lags first, the path the memory
+        tools' recall with lag jumps takes; ``"step"``, ``s`` hops of the lag-1 head, the path of step-by-step
+        recall; ``"both"``, half the recalled samples each way. The loss then trains the recall as it is
+        evaluated; the gradient runs back along the hops into ``Z_t`` (one time step: still no BPTT through
+        the encoder). Not in the paper
     :param reward_variance_floor: With a calibrated likelihood, the reward term's variance is floored at
         this fraction of the batch's reward variance, so that the term stops paying for precision once
         the head explains ``1 - reward_variance_floor`` of the reward's variance; a heavy reward term then
@@ -403,6 +410,7 @@ class AERRPolicy(SACPolicy):
         refresh_sweep_every: int = 0,
         target_encoder_tau: float = 0.0,
         posterior_norm: str | None = None,
+        recall_chain: str = "none",
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"AERRPolicy needs a continuous Box action space, got {action_space}")
@@ -554,6 +562,7 @@ class AERRPolicy(SACPolicy):
             reward_variance_floor=self.reward_variance_floor,
             reward_warmup_steps=self.reward_warmup_steps,
             image_shift=image_shift,
+            recall_chain=recall_chain,
         )
         self.obs_lags = obs_lags
         self.latent_dim = latent_dim
@@ -584,6 +593,7 @@ class AERRPolicy(SACPolicy):
             predict_next=self.loss_weights["predict_loss_weight"] > 0,
             reward_uses_obs=reward_uses_obs,
             image_shift=image_shift,
+            recall_chain=recall_chain,
         )
         # The target encoder, q_target(Z_s | O_s, A_{s-1}, C_s): a Polyak average of the trunk and posterior.
         self.target_encoder: nn.ModuleDict | None = None

@@ -170,7 +170,13 @@ class SAC(SB3SAC):
                 raise ValueError(
                     f"AERRPolicy needs an AERRReplayBuffer, got replay_buffer_class={self.replay_buffer_class}"
                 )
-            buffer_kwargs: dict[str, Any] = {"latent_dim": latent_dim, "lags": lags, "obs_lags": obs_lags}
+            buffer_kwargs: dict[str, Any] = {
+                "latent_dim": latent_dim,
+                "lags": lags,
+                "obs_lags": obs_lags,
+                # A chained recall reaches any step back, so the buffer draws the past frame at any one.
+                "recall_draw": "lags" if kwargs.get("recall_chain", "none") == "none" else "steps",
+            }
             for key, value in buffer_kwargs.items():
                 given = self.replay_buffer_kwargs.get(key, value)
                 if tuple(np.atleast_1d(given)) != tuple(np.atleast_1d(value)):
@@ -302,12 +308,15 @@ class SAC(SB3SAC):
             data = self.replay_buffer.get_steps(rows, env_indices, env=self._vec_normalize_env)
             # The past-frame recall targets of the first n samples only (the batch is a random draw);
             # the buffer gives the frames, their lags and their mask together, or none of them.
-            past_images, recall_lags, past_images_known = None, None, None
+            past_images, recall_lags, recall_steps, past_images_known = None, None, None, None
             if data.past_images is not None:
-                assert data.past_image_lags is not None and data.past_images_known is not None
+                assert data.past_image_lags is not None and data.past_image_steps is not None
+                assert data.past_images_known is not None
                 recall = slice(0, max(1, round(policy.recall_fraction * batch_size)))
                 past_images = aerr.preprocess_images({key: value[recall] for key, value in data.past_images.items()})
                 recall_lags, past_images_known = data.past_image_lags[recall], data.past_images_known[recall]
+                if aerr.recall_chain != "none":
+                    recall_steps = data.past_image_steps[recall]
 
             # 1. Representation: one time step of the recurrent CVAE. C_t is replay data, not graph.
             out = aerr(
@@ -318,6 +327,7 @@ class SAC(SB3SAC):
                 data.context_mask,
                 recall_lags,
                 actions=data.actions,
+                recall_steps=recall_steps,
             )
             next_parts = aerr.preprocess(data.next_observations)
             terms = aerr_loss(
