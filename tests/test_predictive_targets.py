@@ -237,8 +237,13 @@ def test_sac_learns_the_reward_and_the_next_observation_and_logs_them():
     assert last["mse_reward"] < first["mse_reward"] / 5 and last["mse_predict"] < first["mse_predict"] / 5
 
 
-def as_older_format(saved: Path, out: Path, save_format: int, missing: tuple[str, ...]) -> Path:
-    """Rewrite a saved model as a file of an older AERR save format: its number, without the given policy kwargs."""
+def as_older_format(
+    saved: Path, out: Path, save_format: int, missing: tuple[str, ...], buffer_missing: tuple[str, ...] = ()
+) -> Path:
+    """
+    Rewrite a saved model as a file of an older AERR save format: its number, without the given policy
+    kwargs (and replay buffer kwargs).
+    """
     from stable_baselines3.common.save_util import load_from_zip_file, save_to_zip_file
 
     data, params, variables = load_from_zip_file(saved)
@@ -246,6 +251,8 @@ def as_older_format(saved: Path, out: Path, save_format: int, missing: tuple[str
     data["aerr_save_format"] = save_format
     for key in missing:
         data["policy_kwargs"].pop(key)
+    for key in buffer_missing:
+        data["replay_buffer_kwargs"].pop(key)
     save_to_zip_file(out, data=data, params=params, pytorch_variables=variables)
     return out
 

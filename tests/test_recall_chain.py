@@ -87,8 +87,9 @@ def test_chained_recall_decodes_the_chain_and_trains_it_without_bptt():
     assert model.lag_head.weight.grad is not None and model.lag_head.weight.grad.abs().sum() > 0
     assert model.trunk.linear[0].weight.grad is not None and model.trunk.linear[0].weight.grad.abs().sum() > 0
     assert not context.requires_grad  # the context stays data
-    with pytest.raises(ValueError, match="recall_steps"):
+    with pytest.raises(ValueError, match="recall_steps"):  # a lag position is not a step back
         model(obs, th.zeros(4, 1), th.zeros(4, 1), context, th.ones(4, 3), th.tensor([0, 1]))
+    assert model(obs, th.zeros(4, 1), th.zeros(4, 1), context, th.ones(4, 3)).recalled_images is None  # not asked
 
 
 @pytest.mark.parametrize("chain", [c for c in RECALL_CHAINS if c != "none"])
@@ -100,7 +101,6 @@ def test_chained_recall_trains_saves_and_loads(chain, tmp_path):
     model.save(tmp_path / "m")
     loaded = SAC.load(tmp_path / "m", device="cpu")
     assert loaded.policy.aerr.recall_chain == chain
-    assert tiny_image_model(obs_lags="lags").replay_buffer.recall_draw == "lags"  # the default: one hop
 
 
 def test_bad_recall_chain_is_refused():
@@ -117,3 +117,23 @@ def test_bad_recall_chain_is_refused():
             policy_kwargs={"recall_chain": "jump"},
             replay_buffer_kwargs={"recall_draw": "lags"},
         )
+
+
+def test_images_chain_by_default_and_older_files_load_with_one_hop(tmp_path):
+    from sb3_aerr.sac import policies
+    from sb3_aerr.sac.sac import AERR_SAVE_FORMAT
+    from tests.test_predictive_targets import as_older_format
+
+    assert policies.IMAGE_DEFAULTS["recall_chain"] == "both" and policies.VECTOR_DEFAULTS["recall_chain"] == "none"
+    model = tiny_image_model(obs_lags="lags")
+    assert model.policy.aerr.recall_chain == "both" and model.replay_buffer.recall_draw == "steps"
+    assert model.policy_kwargs["recall_chain"] == "both" and model.aerr_save_format == AERR_SAVE_FORMAT
+    without = tiny_image_model(obs_lags=())  # no past frames: nothing to chain
+    assert without.policy.aerr.recall_chain == "none" and without.replay_buffer.recall_draw == "lags"
+    model.save(tmp_path / "new.zip")
+    as_older_format(tmp_path / "new.zip", tmp_path / "format4.zip", 4, ("recall_chain",), ("recall_draw",))
+    old = SAC.load(tmp_path / "format4.zip", device="cpu")  # built with one hop, before chains
+    assert old.policy.aerr.recall_chain == "none" and old.policy_kwargs["recall_chain"] == "none"
+    params = dict(model.policy.named_parameters())
+    for name, value in old.policy.named_parameters():
+        th.testing.assert_close(value, params[name])

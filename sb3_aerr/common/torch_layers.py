@@ -845,9 +845,11 @@ class AERRModel(nn.Module):
             priors["associative"] = self.associative_prior(features)
         decoded = self.decode(latents)
         recalled_images = None
-        if self.recall_image_keys and self.recall_chain != "none":
-            if recall_steps is None:
-                raise ValueError(f"recall_chain={self.recall_chain!r} recalls O_{{t-s}}: pass recall_steps")
+        if self.recall_image_keys and self.recall_chain != "none" and recall_lags is not None and recall_steps is None:
+            raise ValueError(
+                f"recall_chain={self.recall_chain!r} recalls O_{{t-s}} by its step back: pass recall_steps"
+            )
+        if self.recall_image_keys and self.recall_chain != "none" and recall_steps is not None:
             assert recall_steps.dim() == 1 and len(recall_steps) <= len(latents), recall_steps.shape
             n = len(recall_steps)
             index = th.arange(n, device=latents.device)

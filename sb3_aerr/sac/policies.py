@@ -71,6 +71,14 @@ IMAGE_DEFAULTS: dict[str, Any] = dict(
     obs_lags="lags",
     latent_bound=3.0,
     posterior_norm="none",
+    # Measured on held-out RoombaDock episodes (docs/results/recall, section 16): the past frame of an update
+    # drawn at any step back up to 32 and reached from Z_t as recall reaches it, half the samples by lag
+    # jumps and half step by step. At 64 px and 3000 updates, three seeds each, the worst frame recalled
+    # step by step 14.4-16.2 against 13.2-13.6 dB with one hop of a drawn lag; with jumps (16.1-16.4 against
+    # 15.7-16.9) and on every frame (20.8-21.5 against 21.1-21.4) level; 1.08x the cost of an 84 px update.
+    # Until 2026-12-23 this was "none" (one hop of a drawn lag); files saved before AERR save format 5 load
+    # so (PRE_FORMAT5_DEFAULTS), later files record their own.
+    recall_chain="both",
     reward_loss_weight=0.0,
     predict_loss_weight=0.0,
     reward_warmup_steps=0,
@@ -90,6 +98,7 @@ LEGACY_IMAGE_DEFAULTS: dict[str, Any] = {
 PRE_FORMAT2_DEFAULTS: dict[str, Any] = {"reward_loss_weight": 0.0, "predict_loss_weight": 0.0}
 PRE_FORMAT3_DEFAULTS: dict[str, Any] = {"reward_warmup_steps": 0}
 PRE_FORMAT4_DEFAULTS: dict[str, Any] = {"posterior_norm": "none"}
+PRE_FORMAT5_DEFAULTS: dict[str, Any] = {"recall_chain": "none"}
 VECTOR_DEFAULTS: dict[str, Any] = dict(
     latent_dim=32,
     lags=(1, 2, 4, 8),
@@ -111,6 +120,7 @@ VECTOR_DEFAULTS: dict[str, Any] = dict(
     # before AERR save format 1 load so (LEGACY_VECTOR_DEFAULTS), later files record their own.
     latent_bound=10.0,
     posterior_norm="none",
+    recall_chain="none",  # vector parts recall through their own head, not the lag heads
     # Measured on Pendulum-V (docs/results/pomdp, sections 5 and 7): a reward head p(R_t | Z_t, A_t) asks
     # the latent for the unobserved angle. At 20k steps (3 seeds each) it lifted the score from 0.46 to
     # 0.58 at weight 1, to 0.82 at 10 and to 0.93 at 30 (10 and 30 are level within the evaluations'
@@ -323,7 +333,8 @@ class AERRPolicy(SACPolicy):
         tools' recall with lag jumps takes; ``"step"``, ``s`` hops of the lag-1 head, the path of step-by-step
         recall; ``"both"``, half the recalled samples each way. The loss then trains the recall as it is
         evaluated; the gradient runs back along the hops into ``Z_t`` (one time step: still no BPTT through
-        the encoder). Not in the paper
+        the encoder). ``None``: by space (:func:`space_defaults`: ``"both"`` for images with ``obs_lags``,
+        ``"none"`` otherwise). Not in the paper
     :param reward_variance_floor: With a calibrated likelihood, the reward term's variance is floored at
         this fraction of the batch's reward variance, so that the term stops paying for precision once
         the head explains ``1 - reward_variance_floor`` of the reward's variance; a heavy reward term then
@@ -410,7 +421,7 @@ class AERRPolicy(SACPolicy):
         refresh_sweep_every: int = 0,
         target_encoder_tau: float = 0.0,
         posterior_norm: str | None = None,
-        recall_chain: str = "none",
+        recall_chain: str | None = None,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"AERRPolicy needs a continuous Box action space, got {action_space}")
@@ -431,6 +442,8 @@ class AERRPolicy(SACPolicy):
             latent_bound = defaults["latent_bound"]
         assert latent_bound is None or isinstance(latent_bound, (int, float)), latent_bound
         posterior_norm = defaults["posterior_norm"] if posterior_norm is None else posterior_norm  # AERRModel checks it
+        if recall_chain is None:  # AERRModel checks what is given
+            recall_chain = defaults["recall_chain"] if obs_lags else "none"  # no past frames to chain
         lags, priors = validate_aerr_config(latent_dim, lags, priors)
         if share_features_extractor:
             raise ValueError("AERRPolicy: share_features_extractor does not apply, actor and critic read the latent")

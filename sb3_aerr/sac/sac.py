@@ -26,6 +26,7 @@ from sb3_aerr.sac.policies import (
     PRE_FORMAT2_DEFAULTS,
     PRE_FORMAT3_DEFAULTS,
     PRE_FORMAT4_DEFAULTS,
+    PRE_FORMAT5_DEFAULTS,
     AERRPolicy,
     resolve_lags,
     space_defaults,
@@ -51,14 +52,16 @@ SPACE_DEFAULT_KEYS: tuple[str, ...] = (
     "predict_loss_weight",
     "reward_warmup_steps",
     "posterior_norm",
+    "recall_chain",
 )
-# 4: the policy_kwargs hold every space default, posterior_norm included;
+# 5: the policy_kwargs hold every space default, recall_chain included;
+# 4: all but recall_chain, which was "none" (policies.PRE_FORMAT5_DEFAULTS);
 # 3: all but posterior_norm, which was "none" (policies.PRE_FORMAT4_DEFAULTS);
 # 2: all but the warm-up, which was 0 (policies.PRE_FORMAT3_DEFAULTS);
 # 1: all but those two, which were 0 (policies.PRE_FORMAT2_DEFAULTS);
 # 0: before, when an image model's missing settings meant the defaults of then
 # (policies.LEGACY_IMAGE_DEFAULTS).
-AERR_SAVE_FORMAT = 4
+AERR_SAVE_FORMAT = 5
 
 
 def reduced_by_max(name: str) -> bool:
@@ -147,6 +150,10 @@ class SAC(SB3SAC):
                 defaults.update(PRE_FORMAT3_DEFAULTS)
             if save_format < 4:
                 defaults.update(PRE_FORMAT4_DEFAULTS)
+            if save_format < 5:
+                defaults.update(PRE_FORMAT5_DEFAULTS)
+            if self.policy_kwargs.get("obs_lags", defaults["obs_lags"]) in ((), []):
+                defaults["recall_chain"] = "none"  # no past frames to chain
             trunk_layers = (self.policy_kwargs.get("features_extractor_kwargs") or {}).get("conv_layers")
             if trunk_layers is not None:  # the extractor's layers are the policy's (AERRPolicy, conv_layers)
                 defaults["conv_layers"] = trunk_layers
@@ -175,7 +182,7 @@ class SAC(SB3SAC):
                 "lags": lags,
                 "obs_lags": obs_lags,
                 # A chained recall reaches any step back, so the buffer draws the past frame at any one.
-                "recall_draw": "lags" if kwargs.get("recall_chain", "none") == "none" else "steps",
+                "recall_draw": "lags" if kwargs["recall_chain"] == "none" else "steps",
             }
             for key, value in buffer_kwargs.items():
                 given = self.replay_buffer_kwargs.get(key, value)
