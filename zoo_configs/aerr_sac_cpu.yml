@@ -52,6 +52,7 @@ RoombaDock-v0:
     image_shift=2,
     refresh_sweep_every=1000,
     target_encoder_tau=0.05,
+    recall_chain='none',
   )"
   # lags and priors as the paper [paper]; latent 64 (paper 512), MLPs of 128 (AERRPolicy default
   # 512), decoder filters halved, trunk features 128 (paper-scale 512): [measured] cost above.
@@ -122,6 +123,10 @@ RoombaDock-v0:
   # default has no hidden layer in the decoder torso since that day (sharper offline recall); here,
   # seeds 0 and 1 with () docked 39 and 44 of 50 final rooms against 46 and 38, mean evaluation success
   # over 50-100k 0.57 against 0.80, and their own latents recalled no better.
+  # recall_chain='none': [choice] kept (2026-12-23). AERRPolicy's image default is "both" since that day
+  # (docs/results/recall, section 16: the past frame of an update reached as recall reaches it, sharper
+  # step-by-step recall in the offline fits); every docking figure above was measured with one hop ('none'),
+  # and docking with the chain was not measured, so this file keeps what was measured.
   # The trunk, decoder layers and objective are AERRPolicy's image defaults (from 2026-12-15; the
   # sharp-recall ablations, docs/results/recall): four 4x4 stride-2 conv layers, a calibrated
   # image variance, past frames recalled from the lag head as data targets, latent bound 3. The
