@@ -119,18 +119,20 @@ def test_bad_recall_chain_is_refused():
         )
 
 
-def test_images_chain_by_default_and_older_files_load_with_one_hop(tmp_path):
+def test_a_chained_default_leaves_older_files_with_one_hop(tmp_path, monkeypatch):
     from sb3_aerr.sac import policies
     from sb3_aerr.sac.sac import AERR_SAVE_FORMAT
     from tests.test_predictive_targets import as_older_format
 
-    assert policies.IMAGE_DEFAULTS["recall_chain"] == "both" and policies.VECTOR_DEFAULTS["recall_chain"] == "none"
+    assert policies.IMAGE_DEFAULTS["recall_chain"] == "none"  # one hop (docs/results/recall, section 16)
+    monkeypatch.setitem(policies.IMAGE_DEFAULTS, "recall_chain", "both")  # a version whose default chains
     model = tiny_image_model(obs_lags="lags")
     assert model.policy.aerr.recall_chain == "both" and model.replay_buffer.recall_draw == "steps"
     assert model.policy_kwargs["recall_chain"] == "both" and model.aerr_save_format == AERR_SAVE_FORMAT
     without = tiny_image_model(obs_lags=())  # no past frames: nothing to chain
     assert without.policy.aerr.recall_chain == "none" and without.replay_buffer.recall_draw == "lags"
     model.save(tmp_path / "new.zip")
+    assert SAC.load(tmp_path / "new.zip", device="cpu").policy.aerr.recall_chain == "both"  # recorded
     as_older_format(tmp_path / "new.zip", tmp_path / "format4.zip", 4, ("recall_chain",), ("recall_draw",))
     old = SAC.load(tmp_path / "format4.zip", device="cpu")  # built with one hop, before chains
     assert old.policy.aerr.recall_chain == "none" and old.policy_kwargs["recall_chain"] == "none"

@@ -123,10 +123,9 @@ RoombaDock-v0:
   # default has no hidden layer in the decoder torso since that day (sharper offline recall); here,
   # seeds 0 and 1 with () docked 39 and 44 of 50 final rooms against 46 and 38, mean evaluation success
   # over 50-100k 0.57 against 0.80, and their own latents recalled no better.
-  # recall_chain='none': [choice] kept (2026-12-23). AERRPolicy's image default is "both" since that day
-  # (docs/results/recall, section 16: the past frame of an update reached as recall reaches it, sharper
-  # step-by-step recall in the offline fits); every docking figure above was measured with one hop ('none'),
-  # and docking with the chain was not measured, so this file keeps what was measured.
+  # recall_chain='none': [measured] one hop, AERRPolicy's default (docs/results/recall, section 16: chained
+  # recall targets sharpened step-by-step recall in short offline fits and blurred a long one); every docking
+  # figure above was measured with it, and docking with a chain was not measured.
   # The trunk, decoder layers and objective are AERRPolicy's image defaults (from 2026-12-15; the
   # sharp-recall ablations, docs/results/recall): four 4x4 stride-2 conv layers, a calibrated
   # image variance, past frames recalled from the lag head as data targets, latent bound 3. The

@@ -72,13 +72,13 @@ IMAGE_DEFAULTS: dict[str, Any] = dict(
     latent_bound=3.0,
     posterior_norm="none",
     # Measured on held-out RoombaDock episodes (docs/results/recall, section 16): the past frame of an update
-    # drawn at any step back up to 32 and reached from Z_t as recall reaches it, half the samples by lag
-    # jumps and half step by step. At 64 px and 3000 updates, three seeds each, the worst frame recalled
-    # step by step 14.4-16.2 against 13.2-13.6 dB with one hop of a drawn lag; with jumps (16.1-16.4 against
-    # 15.7-16.9) and on every frame (20.8-21.5 against 21.1-21.4) level; 1.08x the cost of an 84 px update.
-    # Until 2026-12-23 this was "none" (one hop of a drawn lag); files saved before AERR save format 5 load
-    # so (PRE_FORMAT5_DEFAULTS), later files record their own.
-    recall_chain="both",
+    # drawn at any step back up to 32 and reached from Z_t as recall reaches it ("both": half by lag jumps,
+    # half step by step) lifted the worst step-by-step frame at 3000 updates (three seeds, 14.4-16.2 against
+    # 13.2-13.6 dB), but a 75-minute fit with it (17 600 updates) recalled worse than the shipped one-hop fit
+    # (22 200 updates) on every frame (22.5 against 24.0 dB), with jumps (15.4 against 17.1) and 1 step back
+    # (19.7 against 24.9), its latent near the bound (norm 30 of 34). So one hop stays the default; this was
+    # "both" for part of 2026-12-23, and files record their own (AERR save format 5; before it, "none").
+    recall_chain="none",
     reward_loss_weight=0.0,
     predict_loss_weight=0.0,
     reward_warmup_steps=0,
@@ -333,8 +333,8 @@ class AERRPolicy(SACPolicy):
         tools' recall with lag jumps takes; ``"step"``, ``s`` hops of the lag-1 head, the path of step-by-step
         recall; ``"both"``, half the recalled samples each way. The loss then trains the recall as it is
         evaluated; the gradient runs back along the hops into ``Z_t`` (one time step: still no BPTT through
-        the encoder). ``None``: by space (:func:`space_defaults`: ``"both"`` for images with ``obs_lags``,
-        ``"none"`` otherwise). Not in the paper
+        the encoder). ``None``: by space (:func:`space_defaults`: ``"none"`` for both; see ``IMAGE_DEFAULTS``
+        for what "both" measured). Not in the paper
     :param reward_variance_floor: With a calibrated likelihood, the reward term's variance is floored at
         this fraction of the batch's reward variance, so that the term stops paying for precision once
         the head explains ``1 - reward_variance_floor`` of the reward's variance; a heavy reward term then
