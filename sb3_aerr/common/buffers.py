@@ -385,21 +385,23 @@ class AERRReplayBuffer(ReplayBuffer):
         :return: latents ``[B, L, D]`` (zeros where absent), mask ``[B, L]`` (stored) and known
             ``[B, L]`` (stored, or before the episode start where the target is ``z_init``)
         """
-        offsets = step_offset - self.lags  # [L]: row offsets of s - k relative to t
-        lag_rows = (rows[:, None] + offsets[None, :]) % self.buffer_size  # [B, L]
-        in_episode = (self.episode_steps[rows, envs][:, None] + step_offset) >= self.lags[None, :]  # [B, L]
-        present = in_episode & (self.row_counter[lag_rows] == self.row_counter[rows][:, None] + offsets[None, :])
+        lag_rows, in_episode, present = self._steps_back(rows, envs, self.lags, step_offset)
         latents = self.latents[lag_rows, envs[:, None]] * present[..., None]  # [B, L, D]
         known = present | ~in_episode
         return latents, present, known
 
-    def _stored_steps_back(self, rows: np.ndarray, envs: np.ndarray, most: int) -> np.ndarray:
-        """How many of ``t - 1, ..., t - most`` are stored in ``t``'s episode, back to the first that is not ``[B]``."""
-        back = np.arange(1, most + 1)  # [S]
-        lag_rows = (rows[:, None] - back[None, :]) % self.buffer_size  # [B, S]
-        in_episode = self.episode_steps[rows, envs][:, None] >= back[None, :]
-        present = in_episode & (self.row_counter[lag_rows] == self.row_counter[rows][:, None] - back[None, :])
-        return np.cumprod(present, axis=1).sum(1)
+    def _steps_back(
+        self, rows: np.ndarray, envs: np.ndarray, back: np.ndarray, step_offset: int = 0
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """
+        Where the steps ``s - k`` lie, ``s = t + step_offset``, for each ``k`` of ``back`` ``[K]``: their rows
+        ``[B, K]``, whether they are in ``s``'s episode ``[B, K]``, and whether they are stored there ``[B, K]``.
+        """
+        offsets = step_offset - back  # [K]: row offsets of s - k relative to t
+        lag_rows = (rows[:, None] + offsets[None, :]) % self.buffer_size  # [B, K]
+        in_episode = (self.episode_steps[rows, envs][:, None] + step_offset) >= back[None, :]  # [B, K]
+        present = in_episode & (self.row_counter[lag_rows] == self.row_counter[rows][:, None] + offsets[None, :])
+        return lag_rows, in_episode, present
 
     def observations_at(self, rows: np.ndarray, envs: np.ndarray) -> np.ndarray | dict[str, np.ndarray]:
         """Stored ``O_t`` of the given steps."""
@@ -447,7 +449,8 @@ class AERRReplayBuffer(ReplayBuffer):
                 choice[~drawn] = 0
                 steps = self.lags[self._obs_lag_index][choice]  # [B]
             else:  # one step back s a sample, uniformly in 1 .. the longest obs lag, stored in the same episode
-                stored = self._stored_steps_back(rows, envs, int(max(self.obs_lags)))  # [B]
+                back = np.arange(1, max(self.obs_lags) + 1)  # 1 .. the longest obs lag [S]
+                stored = np.cumprod(self._steps_back(rows, envs, back)[2], axis=1).sum(1)  # [B], back to a gap
                 steps = 1 + np.floor(np.random.random(len(rows)) * stored).astype(np.int64)  # [B], in [1, stored]
                 drawn = stored > 0
                 steps[~drawn] = 1

@@ -845,11 +845,8 @@ class AERRModel(nn.Module):
             priors["associative"] = self.associative_prior(features)
         decoded = self.decode(latents)
         recalled_images = None
-        if self.recall_image_keys and self.recall_chain != "none" and recall_lags is not None and recall_steps is None:
-            raise ValueError(
-                f"recall_chain={self.recall_chain!r} recalls O_{{t-s}} by its step back: pass recall_steps"
-            )
-        if self.recall_image_keys and self.recall_chain != "none" and recall_steps is not None:
+        chained = bool(self.recall_image_keys) and self.recall_chain != "none"
+        if chained and recall_steps is not None:
             assert recall_steps.dim() == 1 and len(recall_steps) <= len(latents), recall_steps.shape
             n = len(recall_steps)
             index = th.arange(n, device=latents.device)
@@ -861,6 +858,10 @@ class AERRModel(nn.Module):
             recalled_images = self.decode_images(
                 self.recall_chain_latents(latents[:n], recall_steps, jump)
             )  # Z_{t-s} [n, D]
+        elif chained and recall_lags is not None:
+            raise ValueError(
+                f"recall_chain={self.recall_chain!r} recalls O_{{t-s}} by its step back: pass recall_steps"
+            )
         elif self.recall_image_keys and recall_lags is not None:
             assert recall_lags.dim() == 1 and len(recall_lags) <= len(latents), recall_lags.shape
             positions = th.as_tensor(self._obs_lag_positions, device=latents.device)[recall_lags]  # [n]

@@ -62,10 +62,8 @@ class AERRReplayBufferSamples(NamedTuple):
     # among the lags stored in the same episode (or, with recall_draw="steps", among all steps back up
     # to the longest obs lag); zeros where none is                               [B, C, H, W]
     past_images: dict[str, th.Tensor] | None = None
-    past_image_lags: th.Tensor | None = (
-        None  # position of the drawn k in obs_lags (long; 0 with recall_draw="steps") [B]
-    )
-    past_image_steps: th.Tensor | None = None  # the drawn frame's step back s, O_{t-s} (long)           [B]
+    past_image_lags: th.Tensor | None = None  # position of the drawn k in obs_lags (long; 0 if steps) [B]
+    past_image_steps: th.Tensor | None = None  # the drawn frame's step back s, O_{t-s} (long)     [B]
     past_images_known: th.Tensor | None = None  # 1 where a past frame was drawn          [B]
 
 
