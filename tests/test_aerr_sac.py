@@ -22,9 +22,9 @@ TINY = dict(
     decoder_net_arch=[16],
     prior_net_arch=[16],
     net_arch=[16],
-    image_channels=(4, 4, 4, 4),
+    image_channels=(4, 4, 4),
 )
-TINY_CNN = dict(TINY, features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4, 4)))
+TINY_CNN = dict(TINY, features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4)))
 SMALL_DOCK = dict(image_size=36)
 
 

@@ -17,8 +17,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = dict(
     latent_dim=8,
     lags=(1, 2),
-    features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4, 4)),
-    image_channels=(4, 4, 4, 4),
+    features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4)),
+    image_channels=(4, 4, 4),
     encoder_net_arch=[16],
     decoder_net_arch=[16],
     prior_net_arch=[16],

@@ -17,8 +17,8 @@ TINY = dict(
     decoder_net_arch=[16],
     prior_net_arch=[16],
     net_arch=[16],
-    image_channels=(4, 4, 4, 4),
-    features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4, 4)),
+    image_channels=(4, 4, 4),
+    features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4)),
 )
 
 

@@ -6,7 +6,16 @@ import pytest
 import torch as th
 
 from sb3_aerr import SAC, AERRPolicy
-from sb3_aerr.common.torch_layers import CONV_LAYERS, AERRCnnExtractor, ImageDecoder, conv_spec, validate_conv_layers
+from sb3_aerr.common.torch_layers import (
+    CONV_LAYERS,
+    AERRCnnExtractor,
+    ImageDecoder,
+    SubPixelUpsample,
+    conv_spec,
+    default_channels,
+    validate_conv_layers,
+)
+from sb3_aerr.sac.policies import PATCH_LAYERS
 from tests.test_settings import tiny_image_model
 
 STRIDE2 = [[4, 2, 1]] * 4
@@ -84,17 +93,53 @@ def test_conv_layers_given_twice_must_agree():
         tiny_image_model(
             conv_layers=STRIDE2,
             features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4, 4), conv_layers=CONV_LAYERS),
+            image_channels=(4, 4, 4, 4),
         )
     model = tiny_image_model(  # the same layers in the extractor's kwargs only: the decoder mirrors them
-        features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4, 4), conv_layers=STRIDE2)
+        features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4, 4), conv_layers=STRIDE2),
+        image_channels=(4, 4, 4, 4),
     )
     deconv = [m for m in model.policy.aerr.observation_heads["obs"].deconv if isinstance(m, th.nn.ConvTranspose2d)]
     assert [c.stride[0] for c in deconv] == [2, 2, 2]
     # layers other than the default, in the extractor's kwargs only: the model's saved settings follow them
     model = tiny_image_model(
-        features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4, 4), conv_layers=CONV_LAYERS)
+        features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4, 4), conv_layers=CONV_LAYERS),
+        image_channels=(4, 4, 4, 4),
     )
     deconv = [m for m in model.policy.aerr.observation_heads["obs"].deconv if isinstance(m, th.nn.ConvTranspose2d)]
     assert [c.stride[0] for c in deconv] == [1, 1, 2]
     assert validate_conv_layers(model.policy_kwargs["conv_layers"]) == validate_conv_layers(CONV_LAYERS)
     assert isinstance(model.policy, AERRPolicy)
+
+
+@pytest.mark.parametrize(("size", "grid"), [(36, (9, 4, 2)), (64, (16, 8, 4)), (84, (21, 10, 5))])
+def test_patch_layers_start_on_4x4_blocks_and_the_decoder_ends_at_the_image(size, grid):
+    space = gym.spaces.Box(0, 255, (1, size, size), np.uint8)
+    trunk = AERRCnnExtractor(space, features_dim=8, conv_layers=PATCH_LAYERS)
+    convs = [m for m in trunk.cnn if isinstance(m, th.nn.Conv2d)]
+    assert [c.out_channels for c in convs] == [32, 64, 64]  # default_channels(3)
+    sides, x = [], th.zeros(1, *space.shape)
+    for layer in trunk.cnn:
+        x = layer(x)
+        if isinstance(layer, th.nn.Conv2d):
+            sides.append(x.shape[-1])
+    assert tuple(sides) == grid and convs[0].kernel_size == (4, 4) and convs[0].stride == (4, 4)
+    decoder = ImageDecoder(8, (1, size, size), conv_layers=PATCH_LAYERS)
+    image_layer = decoder.deconv[-2]  # the sub-pixel conv, before the sigmoid
+    assert isinstance(image_layer, SubPixelUpsample) and image_layer.shuffle.upscale_factor == 4
+    assert image_layer.conv.in_channels == 32  # the patch grid's filters draw each block's 16 pixels
+    with th.no_grad():
+        assert decoder(th.randn(2, 8)).shape == (2, 1, size, size)
+
+
+def test_default_channels_follow_the_number_of_layers(tmp_path):
+    assert default_channels(3) == (32, 64, 64) and default_channels(4) == (32, 64, 64, 64)
+    # Four layers and no filters given: the filters of before (the file records its conv_layers)
+    model = tiny_image_model(conv_layers=STRIDE2, features_extractor_kwargs=dict(features_dim=16), image_channels=None)
+    deconv = [m for m in model.policy.aerr.observation_heads["obs"].deconv if isinstance(m, th.nn.ConvTranspose2d)]
+    assert [c.in_channels for c in deconv] == [64, 64, 64]
+    assert [c.out_channels for c in model.policy.aerr.trunk.cnn if isinstance(c, th.nn.Conv2d)] == [32, 64, 64, 64]
+    model.save(tmp_path / "m.zip")
+    loaded = SAC.load(tmp_path / "m.zip", device="cpu")
+    assert loaded.policy.aerr_kwargs["image_channels"] == (32, 64, 64, 64)
+    assert [c.stride[0] for c in loaded.policy.aerr.trunk.cnn if isinstance(c, th.nn.Conv2d)] == [2, 2, 2, 2]

@@ -101,8 +101,8 @@ def test_balanced_training_logs_both_terms_and_saves_the_setting(tmp_path):
         decoder_net_arch=[16],
         prior_net_arch=[16],
         net_arch=[16],
-        image_channels=(4, 4, 4, 4),
-        features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4, 4)),
+        image_channels=(4, 4, 4),
+        features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4)),
         obs_balance=0.5,
     )
     env = gym.make("RoombaDock-v0", image_size=36)

@@ -20,8 +20,8 @@ EPISODE = 16  # CountingImageEnv frames are all distinct within 18 steps (the ba
 TINY = dict(
     latent_dim=16,
     lags=(1, 2, 4, 8),
-    features_extractor_kwargs=dict(features_dim=32, channels=(4, 8, 8, 8)),
-    image_channels=(4, 8, 8, 8),
+    features_extractor_kwargs=dict(features_dim=32, channels=(4, 8, 8)),
+    image_channels=(4, 8, 8),
     encoder_net_arch=[32],
     decoder_net_arch=[32],
     prior_net_arch=[32],
@@ -295,8 +295,8 @@ def test_fit_cli_stops_at_the_update_count_and_writes_its_cost(tmp_path):
     tiny = dict(
         latent_dim=4,
         lags=[1, 2],
-        features_extractor_kwargs=dict(features_dim=8, channels=[2, 2, 2, 2]),
-        image_channels=[2, 2, 2, 2],
+        features_extractor_kwargs=dict(features_dim=8, channels=[2, 2, 2]),
+        image_channels=[2, 2, 2],
         encoder_net_arch=[8],
         decoder_net_arch=[8],
         prior_net_arch=[8],

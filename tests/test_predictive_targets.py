@@ -186,8 +186,8 @@ def test_bad_settings_are_refused():
             buffer_size=100,
             policy_kwargs=dict(
                 predict_loss_weight=1.0,
-                features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4, 4)),
-                image_channels=(4, 4, 4, 4),
+                features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4)),
+                image_channels=(4, 4, 4),
                 **SMALL,
             ),
             device="cpu",

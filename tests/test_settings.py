@@ -13,8 +13,8 @@ from sb3_aerr.sac.policies import IMAGE_DEFAULTS, VECTOR_DEFAULTS, space_default
 TINY_IMAGE = dict(
     latent_dim=8,
     lags=(1, 2),
-    features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4, 4)),
-    image_channels=(4, 4, 4, 4),
+    features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4)),
+    image_channels=(4, 4, 4),
     encoder_net_arch=[16],
     decoder_net_arch=[16],
     prior_net_arch=[16],
@@ -70,7 +70,7 @@ def test_objective_defaults_by_space():
     assert image.aerr.reward_head is None and not image.aerr.predict_next
     assert image.reward_warmup_steps == 0
     convs = [m for m in image.aerr.trunk.cnn if isinstance(m, th.nn.Conv2d)]
-    assert [(c.kernel_size[0], c.stride[0], c.padding[0]) for c in convs] == [(4, 2, 1)] * 4
+    assert [(c.kernel_size[0], c.stride[0], c.padding[0]) for c in convs] == [(4, 4, 0), (4, 2, 1), (4, 2, 1)]
     # "lags" follows custom lags; an explicit setting wins over the default
     custom = SAC("AERRPolicy", "Pendulum-P-v0", buffer_size=500, policy_kwargs=dict(lags=(1, 3))).policy
     assert custom.obs_lags == (1, 3) and custom.aerr.obs_lags == (1, 3)
@@ -202,12 +202,18 @@ def test_a_model_saves_its_resolved_defaults_and_old_image_files_load_as_built(t
     objective = ("conv_layers", "likelihood", "lag_loss_weight", "obs_lags", "latent_bound", "decoder_net_arch")
     legacy = {k: LEGACY_IMAGE_DEFAULTS[k] for k in objective}
     assert legacy["decoder_net_arch"] == (512,) != model.policy_kwargs["decoder_net_arch"] == [16]
-    old = SAC("AERRPolicy", CountingImageEnv(), buffer_size=500, device="cpu", policy_kwargs={**TINY_IMAGE, **legacy})
+    # the old trunk has four layers, so four filters each
+    tiny4 = {
+        **TINY_IMAGE,
+        "features_extractor_kwargs": dict(features_dim=16, channels=(4,) * 4),
+        "image_channels": (4,) * 4,
+    }
+    old = SAC("AERRPolicy", CountingImageEnv(), buffer_size=500, device="cpu", policy_kwargs={**tiny4, **legacy})
     old.save(tmp_path / "old.zip")
     data, params, variables = load_from_zip_file(tmp_path / "old.zip")
     assert data is not None
     data.pop("aerr_save_format")
-    data["policy_kwargs"] = {k: v for k, v in TINY_IMAGE.items() if k != "decoder_net_arch"}
+    data["policy_kwargs"] = {k: v for k, v in tiny4.items() if k != "decoder_net_arch"}
     save_to_zip_file(tmp_path / "legacy.zip", data=data, params=params, pytorch_variables=variables)
     loaded = SAC.load(tmp_path / "legacy.zip", device="cpu")
     assert (
@@ -217,7 +223,8 @@ def test_a_model_saves_its_resolved_defaults_and_old_image_files_load_as_built(t
         assert th.equal(a, b)
     torso_widths = [m.out_features for m in loaded.policy.aerr.decoder_torso if isinstance(m, th.nn.Linear)]
     assert torso_widths == [512]  # the old file's decoder torso; a new image model has none by default
-    new = SAC("AERRPolicy", CountingImageEnv(), buffer_size=500, device="cpu", policy_kwargs=data["policy_kwargs"])
+    new_kwargs = {k: v for k, v in TINY_IMAGE.items() if k != "decoder_net_arch"}
+    new = SAC("AERRPolicy", CountingImageEnv(), buffer_size=500, device="cpu", policy_kwargs=new_kwargs)
     assert not any(isinstance(m, th.nn.Linear) for m in new.policy.aerr.decoder_torso)
     loaded.save(tmp_path / "again.zip")  # saved again, it records its settings in full
     again = SAC.load(tmp_path / "again.zip", device="cpu").policy_kwargs["conv_layers"]

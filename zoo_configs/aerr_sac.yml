@@ -36,8 +36,9 @@ RoombaDock-v0:                 # [paper] 84x84 grayscale front camera (envs/: 10
   # Z_{t-2}, Z_{t-4}, ..., Z_{t-32}]; priors: all three, the paper's "combined" system [paper];
   # beta=0.01 [choice: AERRPolicy's default, the paper gives none]; forward_uses_action [DESIGN 1];
   # The image trunk's layers and the objective are AERRPolicy's image defaults (from 2026-12-15:
-  # stride-2 layers, a calibrated image variance, past-frame recall targets, latent bound 3; not the
-  # paper's, which recalled far worse, docs/results/recall). The paper's objective and trunk:
+  # stride-2 layers, from 2026-12-23 a 4x4 stride-4 patch layer and two stride-2 layers, a calibrated
+  # image variance, past-frame recall targets, latent bound 3; not the paper's, which recalled far
+  # worse, docs/results/recall). The paper's objective and trunk:
   #   conv_layers=[[8, 4], [4, 2], [3, 1], [3, 1]], likelihood='unit', obs_lags=(), latent_bound=None.
   # obs_balance is left at 0, the plain reconstruction; the CPU-scale config uses 1.0, without
   # which the 36 px latent left out the dock (zoo_configs/aerr_sac_cpu.yml; untried at 84 px).

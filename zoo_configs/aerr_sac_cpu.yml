@@ -53,6 +53,7 @@ RoombaDock-v0:
     refresh_sweep_every=1000,
     target_encoder_tau=0.05,
     recall_chain='none',
+    conv_layers=((4, 2, 1), (4, 2, 1), (4, 2, 1), (4, 2, 1)),
   )"
   # lags and priors as the paper [paper]; latent 64 (paper 512), MLPs of 128 (AERRPolicy default
   # 512), decoder filters halved, trunk features 128 (paper-scale 512): [measured] cost above.
@@ -126,7 +127,11 @@ RoombaDock-v0:
   # recall_chain='none': [measured] one hop, AERRPolicy's default (docs/results/recall, section 16: chained
   # recall targets sharpened step-by-step recall in short offline fits and blurred a long one); every docking
   # figure above was measured with it, and docking with a chain was not measured.
-  # The trunk, decoder layers and objective are AERRPolicy's image defaults (from 2026-12-15; the
+  # conv_layers: [measured] four 4x4 stride-2 layers, AERRPolicy's image default from 2026-12-15 to 2026-12-23;
+  # every docking figure above was measured with them. The default is now a 4x4 stride-4 patch layer and two
+  # stride-2 layers (docs/results/recall, section 17: offline recall level, the 84 px update about 3x cheaper);
+  # docking with it was not measured, so it is not in this file.
+  # The decoder layers and objective are AERRPolicy's image defaults (from 2026-12-15; the
   # sharp-recall ablations, docs/results/recall): four 4x4 stride-2 conv layers, a calibrated
   # image variance, past frames recalled from the lag head as data targets, latent bound 3. The
   # docking curves of docs/results/curves_cpu ran before, on the paper's objective and the

@@ -185,6 +185,11 @@ def validate_conv_layers(conv_layers: ConvLayers) -> tuple[tuple[int, ...], ...]
     return tuple(checked)
 
 
+def default_channels(n_layers: int) -> tuple[int, ...]:
+    """Filters of an image trunk (and of its mirrored decoder) of ``n_layers`` conv layers: 32, then 64s."""
+    return (32,) + (64,) * (n_layers - 1)
+
+
 def conv_spec(height: int, width: int, conv_layers: ConvLayers = CONV_LAYERS) -> list[tuple[int, int, int]]:
     """
     ``(kernel, stride, padding)`` of the trunk's conv layers for an image size. A layer given as
@@ -210,7 +215,7 @@ class AERRCnnExtractor(BaseFeaturesExtractor):
 
     :param observation_space: a channel-first image ``Box``
     :param features_dim: size of the output features
-    :param channels: filters of the conv layers, one entry a layer
+    :param channels: filters of the conv layers, one entry a layer (``None``: :func:`default_channels`)
     :param normalized_image: whether the image is already in [0, 1] (SB3 convention)
     :param conv_layers: ``(kernel, stride)`` or ``(kernel, stride, padding)`` of each conv layer
         (default :data:`CONV_LAYERS`, NatureCNN-like; see :func:`conv_spec`)
@@ -220,13 +225,14 @@ class AERRCnnExtractor(BaseFeaturesExtractor):
         self,
         observation_space: spaces.Box,
         features_dim: int = 512,
-        channels: Sequence[int] = (32, 64, 64, 64),
+        channels: Sequence[int] | None = None,
         normalized_image: bool = False,
         conv_layers: ConvLayers = CONV_LAYERS,
     ) -> None:
         if not is_image_space(observation_space, check_channels=False, normalized_image=normalized_image):
             raise ValueError(f"AERRCnnExtractor needs a channel-first image Box, got {observation_space}")
         conv_layers = validate_conv_layers(conv_layers)
+        channels = default_channels(len(conv_layers)) if channels is None else channels
         if len(channels) != len(conv_layers):
             raise ValueError(f"channels must have {len(conv_layers)} entries (one a conv layer), got {channels!r}")
         super().__init__(observation_space, features_dim)
@@ -339,7 +345,7 @@ class ImageDecoder(nn.Module):
 
     :param input_dim: size of the decoder torso output
     :param image_shape: channel-first ``(C, H, W)``
-    :param channels: filters, as in the trunk (reversed here)
+    :param channels: filters, as in the trunk (reversed here; ``None``: :func:`default_channels`)
     :param bounded: squash the mean into [0, 1] (images normalised by SB3's preprocessing)
     :param conv_layers: the trunk's conv layers, mirrored (see :class:`AERRCnnExtractor`)
     """
@@ -348,7 +354,7 @@ class ImageDecoder(nn.Module):
         self,
         input_dim: int,
         image_shape: tuple[int, ...],
-        channels: Sequence[int] = (32, 64, 64, 64),
+        channels: Sequence[int] | None = None,
         bounded: bool = True,
         conv_layers: ConvLayers = CONV_LAYERS,
     ) -> None:
@@ -356,6 +362,7 @@ class ImageDecoder(nn.Module):
         n_channels, height, width = image_shape
         sizes = [(height, width)]
         spec = conv_spec(height, width, conv_layers)
+        channels = default_channels(len(spec)) if channels is None else channels
         if len(channels) != len(spec):
             raise ValueError(f"image_channels must have {len(spec)} entries (one a conv layer), got {channels!r}")
         for kernel, stride, padding in spec:
@@ -482,7 +489,7 @@ class AERRModel(nn.Module):
     :param forward_uses_action: the forward prior models ``p(Z_t | Z_{t-1}, A_{t-1})`` (True) or
         the paper's ``p(Z_t | Z_{t-1})`` (False)
     :param normalize_images: divide images by 255 (SB3 convention)
-    :param image_channels: filters of the image decoder's transposed convs
+    :param image_channels: filters of the image decoder's upsampling convs (``None``: :func:`default_channels`)
     :param conv_layers: the image trunk's conv layers, which the image decoder mirrors
     :param activation_fn: activation of the MLPs
     :param latent_bound: bound of the posterior mean (``None``: unbounded); see ``AERRPolicy``
@@ -528,7 +535,7 @@ class AERRModel(nn.Module):
         prior_net_arch: Sequence[int] = (512,),
         forward_uses_action: bool = True,
         normalize_images: bool = True,
-        image_channels: Sequence[int] = (32, 64, 64, 64),
+        image_channels: Sequence[int] | None = None,
         activation_fn: type[nn.Module] = nn.ReLU,
         latent_bound: float | None = None,
         conv_dtype: str = "float32",

@@ -25,12 +25,14 @@ from stable_baselines3.common.logger import configure
 from sb3_aerr.memory.episodes import Controller, aerr_policy, as_model_obs, parts_to_tensor, seeded
 
 # A CPU-sized configuration for 64 px images (the paper's is 512-d with 32-64 filters); the
-# objective and the stride-2 layers are AERRPolicy's image defaults. Measured in
-# docs/results/recall: about 200 ms an update at batch 64 on one thread here.
+# objective and the conv layers (a 4x4 stride-4 patch layer, two stride-2 layers) are AERRPolicy's
+# image defaults. Measured in docs/results/recall: about 195 ms an update at batch 64 on one thread
+# here. Until 2026-12-23, four stride-2 layers of 16-32-64-128 filters (section 17); the shipped
+# memory file records its own.
 SMALL_IMAGE_KWARGS: dict[str, Any] = dict(
     latent_dim=128,
-    features_extractor_kwargs=dict(features_dim=256, channels=(16, 32, 64, 128)),
-    image_channels=(16, 32, 64, 128),
+    features_extractor_kwargs=dict(features_dim=256, channels=(64, 64, 128)),
+    image_channels=(64, 64, 128),
     encoder_net_arch=[256],
     # No hidden layer in the decoder torso: the heads of p(O_t, A_{t-1}, first_t, Z_{t-k} | Z_t) read
     # tanh(Z_t) directly (docs/results/recall, section 8: at 3000 updates, three seeds each, every

@@ -25,6 +25,7 @@ from sb3_aerr.common.torch_layers import (
     AERRModel,
     GaussianHead,
     LatentExtractor,
+    default_channels,
     observation_parts,
     validate_aerr_config,
     validate_conv_layers,
@@ -44,6 +45,10 @@ def _batch_size(observation: PyTorchObs) -> int:
 # SB3's SAC("MlpPolicy") per update (the speed issue), and the settings that measured best on the
 # POMDP benchmark (docs/results/pomdp).
 STRIDE2_LAYERS: tuple[tuple[int, int, int], ...] = ((4, 2, 1),) * 4
+# A 4x4 stride-4 patch layer (each 4x4 block of pixels to one cell, as a ViT's patch embedding), then two
+# 4x4 stride-2 layers; the decoder mirrors it and draws each block's 16 pixels from a 3x3 neighbourhood of
+# cells (a sub-pixel conv). No layer runs on the full-size image.
+PATCH_LAYERS: tuple[tuple[int, int, int], ...] = ((4, 4, 0), (4, 2, 1), (4, 2, 1))
 IMAGE_DEFAULTS: dict[str, Any] = dict(
     latent_dim=DEFAULT_LATENT_DIM,
     lags=DEFAULT_LAGS,
@@ -60,12 +65,15 @@ IMAGE_DEFAULTS: dict[str, Any] = dict(
     # files record their own.
     decoder_net_arch=(),
     prior_net_arch=(512,),
-    # Measured on held-out RoombaDock episodes (docs/results/recall): four 4x4 stride-2 layers keep
-    # the dock's small structure that an 8x8 stride-4 first layer loses (+6 dB on the current frame
-    # at equal updates); a shared calibrated variance for the image (sigma-VAE) so that the pixels are
-    # not swamped by the lag and KL terms; past frames O_{t-k} decoded from the lag head's Z_{t-k} as
-    # data targets; a bounded latent, without which these fits grew it without end.
-    conv_layers=STRIDE2_LAYERS,
+    # Measured on held-out RoombaDock episodes (docs/results/recall): a 4x4 stride-4 patch layer and
+    # two 4x4 stride-2 layers (section 17: at 64 px and 3000 updates, three seeds, every frame 21.3-21.7
+    # against 21.1-21.4 dB with four stride-2 layers, the worst frames recalled level; the 84 px update
+    # about 3x cheaper, docs/bench.md; until 2026-12-23 STRIDE2_LAYERS, which kept the dock's small
+    # structure that an 8x8 stride-4 first layer with 3x3 layers after it lost, +6 dB on the current
+    # frame); a shared calibrated variance for the image (sigma-VAE) so that the pixels are not swamped
+    # by the lag and KL terms; past frames O_{t-k} decoded from the lag head's Z_{t-k} as data targets;
+    # a bounded latent, without which these fits grew it without end.
+    conv_layers=PATCH_LAYERS,
     likelihood="calibrated_dims",
     lag_loss_weight=1.0,
     obs_lags="lags",
@@ -266,7 +274,8 @@ class AERRPolicy(SACPolicy):
     :param encoder_net_arch: Hidden layers of the posterior MLP (``None``: by space, 512 for images, 256 for vectors)
     :param decoder_net_arch: Hidden layers of the decoder torso (``None``: by space, none for images, 256 for vectors)
     :param prior_net_arch: Hidden layers of the learned priors (``None``: by space)
-    :param image_channels: Filters of the image decoder's transposed convs
+    :param image_channels: Filters of the image decoder's upsampling convs, one entry a conv layer (``None``:
+        :func:`~sb3_aerr.common.torch_layers.default_channels`, 32 then 64s, as the trunk's)
     :param aerr_learning_rate: Learning rate of the VAE; ``None`` follows ``lr_schedule``
     :param latent_bound: Bound ``b`` of the posterior mean, ``mu = b * tanh(m / b)``; ``None`` leaves it
         unbounded; ``"auto"``: by space (3 for images, 10 for vectors). Refreshed latents are
@@ -305,9 +314,10 @@ class AERRPolicy(SACPolicy):
         the image trunk (:class:`~sb3_aerr.common.torch_layers.AERRCnnExtractor`), mirrored by the
         image decoder (one entry of ``channels`` and ``image_channels`` a layer). ``None``: the
         extractor's ``conv_layers`` if ``features_extractor_kwargs`` gives them, else by space: for
-        images four 4x4 stride-2 layers (:data:`STRIDE2_LAYERS`, which halve the image four times and
-        keep small structure; before 2026-12-15
-        :data:`~sb3_aerr.common.torch_layers.CONV_LAYERS`, NatureCNN-like, 8x8 stride 4 first)
+        images a 4x4 stride-4 patch layer and two 4x4 stride-2 layers (:data:`PATCH_LAYERS`; from
+        2026-12-15 to 2026-12-23 four 4x4 stride-2 layers, :data:`STRIDE2_LAYERS`; before,
+        :data:`~sb3_aerr.common.torch_layers.CONV_LAYERS`, NatureCNN-like, 8x8 stride 4 first). The
+        filters (``channels``, ``image_channels``) default to 32, then 64 in each later layer
     :param reward_loss_weight: Weight of a reward term: a head models ``p(R_t | Z_t, A_t)`` (as the world
         models PlaNet and Dreamer do), so that the latent pays for the part of the state the reward
         depends on, which reconstructing observations never asks for when it is unobserved. 0: no
@@ -400,7 +410,7 @@ class AERRPolicy(SACPolicy):
         encoder_net_arch: Sequence[int] | None = None,
         decoder_net_arch: Sequence[int] | None = None,
         prior_net_arch: Sequence[int] | None = None,
-        image_channels: Sequence[int] = (32, 64, 64, 64),
+        image_channels: Sequence[int] | None = None,
         aerr_learning_rate: float | None = None,
         latent_bound: float | str | None = "auto",
         conv_dtype: str = "float32",
@@ -511,6 +521,7 @@ class AERRPolicy(SACPolicy):
         )
         if features_extractor_class is AERRCnnExtractor:
             trunk_kwargs["conv_layers"] = [list(layer) for layer in conv_layers]
+        image_channels = default_channels(len(conv_layers)) if image_channels is None else tuple(image_channels)
         trunk = features_extractor_class(observation_space, **trunk_kwargs)
         self.latent_space = spaces.Box(-np.inf, np.inf, (latent_dim,), np.float32)
         # What SAC's actor and critic read: mu_t, or mu_t beside the trunk features of O_t.
