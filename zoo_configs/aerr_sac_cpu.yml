@@ -129,8 +129,10 @@ RoombaDock-v0:
   # figure above was measured with it, and docking with a chain was not measured.
   # conv_layers: [measured] four 4x4 stride-2 layers, AERRPolicy's image default from 2026-12-15 to 2026-12-23;
   # every docking figure above was measured with them. The default is now a 4x4 stride-4 patch layer and two
-  # stride-2 layers (docs/results/recall, section 17: offline recall level, the 84 px update about 3x cheaper);
-  # docking with it was not measured, so it is not in this file.
+  # stride-2 layers (docs/results/recall, section 17: offline recall level, the 84 px update about 3x cheaper).
+  # Here, seeds 0-2 (docs/results/curves_cpu, 2026-12-23): 44, 46, 43 of 50 final rooms (133/150) against
+  # 48, 46, 49, mean evaluation success over 50-100k 0.53 against 0.85, 0.8 first reached 25-45k steps later,
+  # at about 1.7x the env steps per second: not adopted.
   # The decoder layers and objective are AERRPolicy's image defaults (from 2026-12-15; the
   # sharp-recall ablations, docs/results/recall): four 4x4 stride-2 conv layers, a calibrated
   # image variance, past frames recalled from the lag head as data targets, latent bound 3. The
