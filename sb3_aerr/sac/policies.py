@@ -568,7 +568,7 @@ class AERRPolicy(SACPolicy):
             encoder_net_arch=tuple(encoder_net_arch),
             decoder_net_arch=tuple(decoder_net_arch),
             prior_net_arch=tuple(prior_net_arch),
-            image_channels=tuple(image_channels),
+            image_channels=image_channels,
             aerr_learning_rate=aerr_learning_rate,
             latent_bound=latent_bound,
             posterior_norm=posterior_norm,
