@@ -52,9 +52,10 @@ PATCH_LAYERS: tuple[tuple[int, int, int], ...] = ((4, 4, 0), (4, 2, 1), (4, 2, 1
 IMAGE_DEFAULTS: dict[str, Any] = dict(
     latent_dim=DEFAULT_LATENT_DIM,
     lags=DEFAULT_LAGS,
-    # The paper fixes the latent (512) and the lags, not these widths. 256 would bring an 84 px
-    # update from about 0.78x to about 0.6x SB3's CnnPolicy, but its reconstruction was worse at
-    # equal updates (docs/bench.md), so 512 stays.
+    # The paper fixes the latent (512) and the lags, not these widths. Measured with the patch layers
+    # (docs/bench.md, 2026-12-23): MLPs of 256 save about 5% of an 84 px update; with filters 16-32-64 as
+    # well it is 0.70x SB3's CnnPolicy against about 1.0x, but the worst frame recalled with lag jumps was
+    # 1.0 dB lower on two seeds, so 512 and 32-64-64 stay.
     encoder_net_arch=(512,),
     # No hidden layer in the decoder torso: the heads of p(O_t, A_{t-1}, first_t, Z_{t-k} | Z_t) read
     # tanh(Z_t) directly. Measured on held-out RoombaDock episodes (docs/results/recall, sections 8
