@@ -133,9 +133,9 @@ RoombaDock-v0:
   # Here, seeds 0-2 (docs/results/curves_cpu, 2026-12-23): 44, 46, 43 of 50 final rooms (133/150) against
   # 48, 46, 49, mean evaluation success over 50-100k 0.53 against 0.85, 0.8 first reached 25-45k steps later,
   # at about 1.7x the env steps per second: not adopted.
-  # The decoder layers and objective are AERRPolicy's image defaults (from 2026-12-15; the
-  # sharp-recall ablations, docs/results/recall): four 4x4 stride-2 conv layers, a calibrated
-  # image variance, past frames recalled from the lag head as data targets, latent bound 3. The
+  # The decoder mirrors those four stride-2 layers; the objective is AERRPolicy's image default (from
+  # 2026-12-15; the sharp-recall ablations, docs/results/recall): a calibrated image variance, past
+  # frames recalled from the lag head as data targets, latent bound 3. The
   # docking curves of docs/results/curves_cpu ran before, on the paper's objective and the
   # NatureCNN-like trunk; to run that configuration again add to policy_kwargs:
   #   conv_layers=[[8, 4], [4, 2], [3, 1], [3, 1]], likelihood='unit', obs_lags=()
