@@ -154,6 +154,8 @@ def test_predict_resets_memory_at_episode_start():
         (dict(latent_bound=float("inf")), "latent_bound"),
         (dict(posterior_norm="batch"), "posterior_norm"),
         (dict(posterior_norm=True), "posterior_norm"),
+        (dict(posterior_min_std=-0.1), "posterior_min_std"),
+        (dict(posterior_min_std=float("nan")), "posterior_min_std"),
     ],
 )
 def test_bad_policy_kwargs(policy_kwargs, match):
@@ -195,6 +197,28 @@ def test_posterior_norm_keeps_the_bounded_mean_graded(tmp_path):
     model.save(tmp_path / "normed")
     assert SAC.load(tmp_path / "normed", device="cpu").policy.aerr.posterior.mean_norm
     assert not tiny_model(BitMemoryEnv(episode_length=10)).policy.aerr.posterior.mean_norm
+
+
+def test_posterior_min_std_floors_the_posterior_only(tmp_path):
+    floor = 0.1
+    model = tiny_model(BitMemoryEnv(episode_length=10), dict(posterior_min_std=floor))
+    aerr = model.policy.aerr
+    inputs = th.randn(64, aerr.posterior.net[0].in_features)
+    with th.no_grad():  # push the log-std rows far down: without the floor they would give exp(-10)
+        last = aerr.posterior.net[-1]
+        last.bias[aerr.latent_dim :] = -50.0
+    std = aerr.posterior(inputs).log_std.exp()
+    th.testing.assert_close(std, th.full_like(std, floor))
+    twin = tiny_model(BitMemoryEnv(episode_length=10))
+    with th.no_grad():
+        twin.policy.aerr.posterior.net[-1].bias[twin.policy.aerr.latent_dim :] = -50.0
+    assert twin.policy.aerr.posterior(inputs).log_std.exp().max() < 1e-4  # the default keeps no floor
+    prior = aerr.forward_prior_net  # the priors keep theirs: only Z_t ~ q is held off its mean
+    assert prior.min_log_std == twin.policy.aerr.forward_prior_net.min_log_std
+    model.learn(40)
+    model.save(tmp_path / "floored")
+    loaded = SAC.load(tmp_path / "floored", device="cpu")
+    assert loaded.policy.aerr.posterior_min_std == floor
 
 
 def test_bad_env_and_buffer():

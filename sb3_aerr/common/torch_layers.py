@@ -422,6 +422,7 @@ class GaussianHead(nn.Module):
     :param mean_norm: layer-normalise the mean's pre-activation (no gain or bias) before the bound:
         each sample's ``m`` has zero mean and unit variance over its dimensions, so that
         ``b * tanh(m / b)`` stays in its graded range instead of saturating at ``+-b``
+    :param min_std: floor of the standard deviation (``0``: only the numerical clamp ``exp(LOG_STD_MIN)``)
     """
 
     def __init__(
@@ -433,9 +434,11 @@ class GaussianHead(nn.Module):
         mean_bound: float | None = None,
         linear_skip: bool = False,
         mean_norm: bool = False,
+        min_std: float = 0.0,
     ) -> None:
         super().__init__()
         self.net = nn.Sequential(*create_mlp(input_dim, 2 * latent_dim, list(net_arch), activation_fn))
+        self.min_log_std = max(LOG_STD_MIN, math.log(min_std)) if min_std > 0 else LOG_STD_MIN
         self.latent_dim = latent_dim
         self.mean_bound = mean_bound
         self.mean_norm = mean_norm
@@ -445,7 +448,7 @@ class GaussianHead(nn.Module):
         mean, log_std = self.net(inputs).split(self.latent_dim, dim=-1)  # [B, D] each
         if self.skip is not None:
             mean = mean + self.skip(inputs)
-        return DiagGaussian(self._bounded(mean), log_std.clamp(LOG_STD_MIN, LOG_STD_MAX))
+        return DiagGaussian(self._bounded(mean), log_std.clamp(self.min_log_std, LOG_STD_MAX))
 
     def mean(self, inputs: th.Tensor) -> th.Tensor:
         """The mean alone: the last layer's log-std rows are skipped (acting reads no more)."""
@@ -495,6 +498,7 @@ class AERRModel(nn.Module):
     :param latent_bound: bound of the posterior mean (``None``: unbounded); see ``AERRPolicy``
     :param posterior_norm: ``"layer"``: the posterior mean's pre-activation is layer-normalised before
         the bound (``"none"``: not); see ``AERRPolicy``
+    :param posterior_min_std: floor of the posterior's standard deviation (``0``: none); see ``AERRPolicy``
     :param linear_skip: give the posterior, the priors and the decoder's vector heads a linear path beside
         their MLPs (zero at initialisation; see ``AERRPolicy``)
     :param obs_lags: lags ``k`` (a subset of ``lags``) at which the decoder also reconstructs the vector
@@ -548,8 +552,12 @@ class AERRModel(nn.Module):
         image_shift: int = 0,
         posterior_norm: str = "none",
         recall_chain: str = "none",
+        posterior_min_std: float = 0.0,
     ) -> None:
         super().__init__()
+        if not (posterior_min_std >= 0 and math.isfinite(posterior_min_std)):
+            raise ValueError(f"posterior_min_std must be a finite number >= 0, got {posterior_min_std!r}")
+        self.posterior_min_std = posterior_min_std
         if recall_chain not in RECALL_CHAINS:
             raise ValueError(f"recall_chain must be one of {RECALL_CHAINS}, got {recall_chain!r}")
         self.recall_chain = recall_chain
@@ -591,6 +599,7 @@ class AERRModel(nn.Module):
             latent_bound,
             linear_skip,
             mean_norm=posterior_norm == "layer",
+            min_std=posterior_min_std,
         )
         # p(X_t, C_t | Z_t): a torso, then one head per part
         self.decoder_torso = nn.Sequential(*create_mlp(latent_dim, -1, list(decoder_net_arch), activation_fn, True))

@@ -351,6 +351,11 @@ class AERRPolicy(SACPolicy):
         the head explains ``1 - reward_variance_floor`` of the reward's variance; a heavy reward term then
         gives way to the others on a task whose reward the latent already predicts. 0: no floor. Not in
         the paper
+    :param posterior_min_std: Floor of the posterior's standard deviation, so that the sampled
+        ``Z_t ~ q`` the decoder, the lag heads and the priors train on stays at least this far around each
+        mean (0: no floor beyond the numerical clamp). A posterior whose deviation collapses leaves a
+        decoder that has only seen the means, which the small error of each recall hop then leaves. Not in
+        the paper; docs/results/recall, section 19
     :param reward_warmup_steps: The reward term's weight rises linearly from 0 to ``reward_loss_weight``
         over the first ``reward_warmup_steps`` env steps (the model's ``num_timesteps``), so that the
         latent first organises around the observations and their recall. 0: the full weight from the
@@ -427,6 +432,7 @@ class AERRPolicy(SACPolicy):
         recall_fraction: float = 1.0,
         reward_uses_obs: bool = False,
         reward_variance_floor: float = 0.0,
+        posterior_min_std: float = 0.0,
         reward_warmup_steps: int | None = None,
         image_shift: int = 0,
         refresh_sweep_every: int = 0,
@@ -585,6 +591,7 @@ class AERRPolicy(SACPolicy):
             recall_fraction=self.recall_fraction,
             reward_uses_obs=reward_uses_obs,
             reward_variance_floor=self.reward_variance_floor,
+            posterior_min_std=posterior_min_std,
             reward_warmup_steps=self.reward_warmup_steps,
             image_shift=image_shift,
             recall_chain=recall_chain,
@@ -610,6 +617,7 @@ class AERRPolicy(SACPolicy):
             image_channels=image_channels,
             latent_bound=latent_bound,
             posterior_norm=posterior_norm,
+            posterior_min_std=posterior_min_std,
             conv_dtype=conv_dtype,
             linear_skip=linear_skip,
             obs_lags=obs_lags,
