@@ -17,7 +17,7 @@ from sb3_aerr.bench.update import RandomImageEnv, aerr_model, interleaved, sb3_m
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[1].strip())
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0].strip())
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--calls", type=int, default=300, help="predict calls timed and profiled per side")
     parser.add_argument("--top", type=int, default=12, help="functions listed per profile, by own time")
