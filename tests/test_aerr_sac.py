@@ -156,6 +156,7 @@ def test_predict_resets_memory_at_episode_start():
         (dict(posterior_norm=True), "posterior_norm"),
         (dict(posterior_min_std=-0.1), "posterior_min_std"),
         (dict(posterior_min_std=float("nan")), "posterior_min_std"),
+        (dict(posterior_min_std="0.1"), "posterior_min_std"),
     ],
 )
 def test_bad_policy_kwargs(policy_kwargs, match):

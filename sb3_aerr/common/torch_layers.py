@@ -19,7 +19,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_
 from torch import nn
 
 from sb3_aerr.common.augment import random_shift
-from sb3_aerr.common.checks import check_count
+from sb3_aerr.common.checks import check_count, check_weight
 from sb3_aerr.common.type_aliases import AERRDecoded, AERRForward, DiagGaussian, TensorObs
 
 DEFAULT_LATENT_DIM = 512  # the paper: "two vectors of length 512"
@@ -555,9 +555,7 @@ class AERRModel(nn.Module):
         posterior_min_std: float = 0.0,
     ) -> None:
         super().__init__()
-        if not (posterior_min_std >= 0 and math.isfinite(posterior_min_std)):
-            raise ValueError(f"posterior_min_std must be a finite number >= 0, got {posterior_min_std!r}")
-        self.posterior_min_std = posterior_min_std
+        self.posterior_min_std = check_weight("posterior_min_std", posterior_min_std)
         if recall_chain not in RECALL_CHAINS:
             raise ValueError(f"recall_chain must be one of {RECALL_CHAINS}, got {recall_chain!r}")
         self.recall_chain = recall_chain
@@ -599,7 +597,7 @@ class AERRModel(nn.Module):
             latent_bound,
             linear_skip,
             mean_norm=posterior_norm == "layer",
-            min_std=posterior_min_std,
+            min_std=self.posterior_min_std,
         )
         # p(X_t, C_t | Z_t): a torso, then one head per part
         self.decoder_torso = nn.Sequential(*create_mlp(latent_dim, -1, list(decoder_net_arch), activation_fn, True))
