@@ -157,6 +157,10 @@ def test_predict_resets_memory_at_episode_start():
         (dict(posterior_min_std=-0.1), "posterior_min_std"),
         (dict(posterior_min_std=float("nan")), "posterior_min_std"),
         (dict(posterior_min_std="0.1"), "posterior_min_std"),
+        (dict(lag_net_arch=64), "lag_net_arch"),
+        (dict(lag_net_arch="64"), "lag_net_arch"),
+        (dict(lag_net_arch=[0]), "lag_net_arch"),
+        (dict(lag_net_arch=[32.5]), "lag_net_arch"),
     ],
 )
 def test_bad_policy_kwargs(policy_kwargs, match):
@@ -220,6 +224,29 @@ def test_posterior_min_std_floors_the_posterior_only(tmp_path):
     model.save(tmp_path / "floored")
     loaded = SAC.load(tmp_path / "floored", device="cpu")
     assert loaded.policy.aerr.posterior_min_std == floor
+
+
+def test_lag_net_arch_adds_hidden_layers_to_the_lag_heads_only(tmp_path):
+    model = tiny_model(BitMemoryEnv(episode_length=10), dict(lag_net_arch=[12, 6]))
+    aerr = model.policy.aerr
+    widths = [layer.out_features for layer in aerr.lag_torso if isinstance(layer, th.nn.Linear)]
+    assert widths == [12, 6] and aerr.lag_head.in_features == 6
+    assert aerr.lag_head.out_features == len(model.policy.lags) * aerr.latent_dim
+    model.learn(60)  # trains through the lag torso
+    latents = th.randn(5, aerr.latent_dim)
+    with th.no_grad():
+        decoded = aerr.decode(latents)
+        for i, lag in enumerate(model.policy.lags):  # one hop of recall is the same slice of the lag heads
+            th.testing.assert_close(aerr.lag_mean(latents, lag), decoded.lags[:, i])
+    # The other heads read the torso as before: their input widths do not change.
+    twin = tiny_model(BitMemoryEnv(episode_length=10)).policy.aerr
+    assert len(twin.lag_torso) == 0 and twin.lag_head.in_features == aerr.action_head.in_features
+    assert aerr.action_head.in_features == twin.action_head.in_features
+    model.save(tmp_path / "lag_mlp")
+    loaded = SAC.load(tmp_path / "lag_mlp", device="cpu").policy.aerr
+    assert loaded.lag_net_arch == (12, 6)
+    with th.no_grad():
+        th.testing.assert_close(loaded.decode(latents).lags, decoded.lags)
 
 
 def test_bad_env_and_buffer():

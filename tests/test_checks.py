@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from sb3_aerr.common.checks import check_count, check_n_step_returns, check_unit_interval, check_weight
+from sb3_aerr.common.checks import check_count, check_n_step_returns, check_unit_interval, check_weight, check_widths
 
 
 def test_check_count_accepts_whole_numbers_and_returns_int():
@@ -50,3 +50,15 @@ def test_check_n_step_returns_names_the_bad_argument():
         check_n_step_returns(0, 0.99)
     with pytest.raises(ValueError, match="gamma must be a number in"):
         check_n_step_returns(3, 1.5)
+
+
+def test_check_widths():
+    assert check_widths("arch", []) == ()
+    widths = check_widths("arch", (np.int64(64), 32))
+    assert widths == (64, 32) and all(type(w) is int for w in widths)
+    for bad in (64, "64", None):
+        with pytest.raises(ValueError, match=r"arch must be a list of layer widths \(whole numbers >= 1\), got"):
+            check_widths("arch", bad)
+    for bad in ([0], [64, 2.5], [True]):
+        with pytest.raises(ValueError, match=r"each arch width must be an integer >= 1, got"):
+            check_widths("arch", bad)

@@ -7,10 +7,11 @@ can import it at the top.
 """
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["check_count", "check_n_step_returns", "check_unit_interval", "check_weight"]
+__all__ = ["check_count", "check_n_step_returns", "check_unit_interval", "check_weight", "check_widths"]
 
 
 def check_count(name: str, value: object, minimum: int = 0) -> int:
@@ -18,6 +19,13 @@ def check_count(name: str, value: object, minimum: int = 0) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
     return int(value)
+
+
+def check_widths(name: str, value: object) -> tuple[int, ...]:
+    """``value`` as a tuple of layer widths: a list (or tuple) of whole numbers ``>= 1``, possibly empty."""
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
+        raise ValueError(f"{name} must be a list of layer widths (whole numbers >= 1), got {value!r}")
+    return tuple(check_count(f"each {name} width", width, 1) for width in value)
 
 
 def check_weight(name: str, value: object) -> float:

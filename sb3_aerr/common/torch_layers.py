@@ -19,7 +19,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_
 from torch import nn
 
 from sb3_aerr.common.augment import random_shift
-from sb3_aerr.common.checks import check_count, check_weight
+from sb3_aerr.common.checks import check_count, check_weight, check_widths
 from sb3_aerr.common.type_aliases import AERRDecoded, AERRForward, DiagGaussian, TensorObs
 
 DEFAULT_LATENT_DIM = 512  # the paper: "two vectors of length 512"
@@ -488,6 +488,8 @@ class AERRModel(nn.Module):
     :param priors: enabled priors, a subset of ``PRIOR_NAMES``
     :param encoder_net_arch: hidden layers of the posterior MLP
     :param decoder_net_arch: hidden layers of the decoder torso
+    :param lag_net_arch: hidden layers of the lag heads alone, after the decoder torso (``()``: each lag head
+        is one linear map of the torso's output); see ``AERRPolicy``
     :param prior_net_arch: hidden layers of the learned priors
     :param forward_uses_action: the forward prior models ``p(Z_t | Z_{t-1}, A_{t-1})`` (True) or
         the paper's ``p(Z_t | Z_{t-1})`` (False)
@@ -553,8 +555,10 @@ class AERRModel(nn.Module):
         posterior_norm: str = "none",
         recall_chain: str = "none",
         posterior_min_std: float = 0.0,
+        lag_net_arch: Sequence[int] = (),
     ) -> None:
         super().__init__()
+        self.lag_net_arch = check_widths("lag_net_arch", lag_net_arch)
         self.posterior_min_std = check_weight("posterior_min_std", posterior_min_std)
         if recall_chain not in RECALL_CHAINS:
             raise ValueError(f"recall_chain must be one of {RECALL_CHAINS}, got {recall_chain!r}")
@@ -623,7 +627,9 @@ class AERRModel(nn.Module):
         self.observation_heads = nn.ModuleDict(observation_heads)  # p(O_t | Z_t)
         self.action_head = nn.Linear(hidden, self.action_dim)  # p(A_{t-1} | Z_t)
         self.first_head = nn.Linear(hidden, 1)  # p(first_t | Z_t), Bernoulli logit
-        self.lag_head = nn.Linear(hidden, n_lags * latent_dim)  # p(Z_{t-k} | Z_t), one slice per lag
+        # p(Z_{t-k} | Z_t): the lag heads' own hidden layers (none by default), then one output slice per lag
+        self.lag_torso = nn.Sequential(*create_mlp(hidden, -1, list(self.lag_net_arch), activation_fn))
+        self.lag_head = nn.Linear(self.lag_net_arch[-1] if self.lag_net_arch else hidden, n_lags * latent_dim)
         self.recall_dim = recall_dim(observation_space) if self.obs_lags else 0
         # Image parts recalled through the lag head and the image decoder: p(O_{t-k} | Z_{t-k}), Z_{t-k} ~ p(. | Z_t)
         self.recall_image_keys = recall_image_keys(observation_space) if self.obs_lags else ()
@@ -761,7 +767,8 @@ class AERRModel(nn.Module):
         hidden = self.decoder_torso(latents)  # [B, H]
         parts = {**self._image_means(hidden), **self._vector_means(hidden, latents)}
         observations = {key: parts[key] for key in self.observation_heads}  # in the heads' order
-        lags = self._skip("lags", self.lag_head(hidden), latents).view(-1, len(self.lags), self.latent_dim)  # [B, L, D]
+        lag_means = self.lag_head(self.lag_torso(hidden))  # [B, L * D]
+        lags = self._skip("lags", lag_means, latents).view(-1, len(self.lags), self.latent_dim)  # [B, L, D]
         actions = self._skip("action", self.action_head(hidden), latents)
         recalled = None
         if self.recall_dim:
@@ -772,7 +779,8 @@ class AERRModel(nn.Module):
     def lag_mean(self, latents: th.Tensor, lag: int) -> th.Tensor:
         """The mean of ``p(Z_{t-k} | Z_t)`` for one lag ``k`` alone (one hop of recall), ``[B, D]``."""
         rows = slice(self.lags.index(lag) * self.latent_dim, (self.lags.index(lag) + 1) * self.latent_dim)
-        mean = F.linear(self.decoder_torso(latents), self.lag_head.weight[rows], self.lag_head.bias[rows])
+        hidden = self.lag_torso(self.decoder_torso(latents))
+        mean = F.linear(hidden, self.lag_head.weight[rows], self.lag_head.bias[rows])
         if "lags" in self.decoder_skips:
             skip = self.decoder_skips["lags"]
             assert isinstance(skip, nn.Linear)

@@ -14,7 +14,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.sac.policies import SACPolicy
 from torch import nn
 
-from sb3_aerr.common.checks import check_count, check_unit_interval, check_weight
+from sb3_aerr.common.checks import check_count, check_unit_interval, check_weight, check_widths
 from sb3_aerr.common.losses import LIKELIHOODS
 from sb3_aerr.common.torch_layers import (
     CONV_LAYERS,
@@ -356,6 +356,11 @@ class AERRPolicy(SACPolicy):
         mean (0: no floor beyond the numerical clamp). A posterior whose deviation collapses leaves a
         decoder that has only seen the means, which the small error of each recall hop then leaves. Not in
         the paper; docs/results/recall, section 19
+    :param lag_net_arch: Hidden layers of the lag heads ``p(Z_{t-k} | Z_t)`` alone, between the decoder
+        torso and the lag heads' output layer (shared by the lags, one output slice each). ``()``: each lag
+        head is one linear map of the torso's output, so that every recalled ``Z_{t-k}`` is linear in the
+        current code. The observation, action and first-step heads are not affected. Not in the paper;
+        docs/results/recall, section 20
     :param reward_warmup_steps: The reward term's weight rises linearly from 0 to ``reward_loss_weight``
         over the first ``reward_warmup_steps`` env steps (the model's ``num_timesteps``), so that the
         latent first organises around the observations and their recall. 0: the full weight from the
@@ -433,6 +438,7 @@ class AERRPolicy(SACPolicy):
         reward_uses_obs: bool = False,
         reward_variance_floor: float = 0.0,
         posterior_min_std: float = 0.0,
+        lag_net_arch: Sequence[int] = (),
         reward_warmup_steps: int | None = None,
         image_shift: int = 0,
         refresh_sweep_every: int = 0,
@@ -592,6 +598,7 @@ class AERRPolicy(SACPolicy):
             reward_uses_obs=reward_uses_obs,
             reward_variance_floor=self.reward_variance_floor,
             posterior_min_std=posterior_min_std,
+            lag_net_arch=check_widths("lag_net_arch", lag_net_arch),
             reward_warmup_steps=self.reward_warmup_steps,
             image_shift=image_shift,
             recall_chain=recall_chain,
@@ -618,6 +625,7 @@ class AERRPolicy(SACPolicy):
             latent_bound=latent_bound,
             posterior_norm=posterior_norm,
             posterior_min_std=posterior_min_std,
+            lag_net_arch=lag_net_arch,
             conv_dtype=conv_dtype,
             linear_skip=linear_skip,
             obs_lags=obs_lags,
