@@ -459,6 +459,7 @@ class AERRPolicy(SACPolicy):
         encoder_net_arch = defaults["encoder_net_arch"] if encoder_net_arch is None else encoder_net_arch
         decoder_net_arch = defaults["decoder_net_arch"] if decoder_net_arch is None else decoder_net_arch
         prior_net_arch = defaults["prior_net_arch"] if prior_net_arch is None else prior_net_arch
+        lag_net_arch = check_widths("lag_net_arch", lag_net_arch)
         if isinstance(latent_bound, str):
             if latent_bound != "auto":
                 raise ValueError(f"latent_bound must be a positive number, None or 'auto', got {latent_bound!r}")
@@ -598,7 +599,7 @@ class AERRPolicy(SACPolicy):
             reward_uses_obs=reward_uses_obs,
             reward_variance_floor=self.reward_variance_floor,
             posterior_min_std=posterior_min_std,
-            lag_net_arch=check_widths("lag_net_arch", lag_net_arch),
+            lag_net_arch=lag_net_arch,
             reward_warmup_steps=self.reward_warmup_steps,
             image_shift=image_shift,
             recall_chain=recall_chain,
