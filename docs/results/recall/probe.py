@@ -111,12 +111,13 @@ def main() -> None:
     jump = recall_errors(model, held_out, max_steps_back=max(lags), jump=True)
     step = recall_errors(model, held_out, max_steps_back=max(lags), jump=False)
     held_latents, held_index, held_targets = pairs(held_out)
+    held_frames = [frames(e) for e in held_out]
     rows = []
     with th.no_grad():
         for i, k in enumerate(lags):
-            last = [e for e in held_out if e.length > k]
-            z_last = th.tensor(np.stack([e.latents[-1] for e in last]))
-            o_last = th.tensor(np.stack([frames(e)[e.length - 1 - k] for e in last]))
+            last = [i for i, e in enumerate(held_out) if e.length > k]
+            z_last = th.tensor(np.stack([held_out[i].latents[-1] for i in last]))
+            o_last = th.tensor(np.stack([held_frames[i][held_out[i].length - 1 - k] for i in last]))
             index = th.full((len(last),), i)
             mse_last = (probe((z_last - center) / scale, index) - o_last).pow(2).mean().item()
             chosen = held_index == i

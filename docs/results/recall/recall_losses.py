@@ -26,6 +26,7 @@ import sb3_aerr
 from sb3_aerr.memory.callbacks import named_controller
 from sb3_aerr.memory.episodes import EpisodeRecord, aerr_policy, record_episodes, split_obs
 from sb3_aerr.memory.metrics import psnr, recall_errors
+from sb3_aerr.memory.recall import hop_parent
 
 HELD_OUT_SEED, TRAINED_SEED, N_EPISODES = 5000, 0, 20
 
@@ -50,31 +51,30 @@ def main() -> None:
         return th.tensor(split_obs(policy, episode.observations)[key].astype(np.float32) / 255.0)
 
     held_out = record(HELD_OUT_SEED)
+    held_out_frames = [frames(episode) for episode in held_out]
     result: dict[str, dict] = {"one_hop": {}, "hop_orders": {}, "rooms": {}}
     with th.no_grad():
         for k in (0, *aerr.lags):
             errors: dict[str, list[float]] = {"all_steps": [], "last_step": [], "last_10_steps": [], "first_half": []}
-            for episode in held_out:
+            for episode, episode_frames in zip(held_out, held_out_frames, strict=True):
                 latents = th.tensor(episode.latents)  # mu_t [T, D]
                 decoded = aerr.decode_images(latents if k == 0 else aerr.lag_mean(latents, k))[key]  # [T, C, H, W]
                 steps = np.arange(k, episode.length)
-                per_step = (decoded[steps] - frames(episode)[steps - k]).pow(2).flatten(1).mean(1).tolist()
+                per_step = (decoded[steps] - episode_frames[steps - k]).pow(2).flatten(1).mean(1).tolist()
                 errors["all_steps"] += per_step
                 errors["last_step"].append(per_step[-1])
                 errors["last_10_steps"] += per_step[-10:]
                 errors["first_half"] += per_step[: len(per_step) // 2]
             result["one_hop"][k] = {name: psnr(float(np.mean(values))) for name, values in errors.items()}
             print("one hop", k, {name: round(value, 2) for name, value in result["one_hop"][k].items()}, flush=True)
-        largest_first = sorted(aerr.lags, reverse=True)
         for s in range(33):
-            chosen = [e for e in held_out if e.length > s]
-            start = th.tensor(np.stack([e.latents[-1] for e in chosen]))  # Z_T [n, D]
-            true = th.stack([frames(e)[e.length - 1 - s] for e in chosen])
-            hops, rest = [], s
-            for lag in largest_first:
-                while rest >= lag:
-                    hops.append(lag)
-                    rest -= lag
+            chosen = [i for i, e in enumerate(held_out) if e.length > s]
+            start = th.tensor(np.stack([held_out[i].latents[-1] for i in chosen]))  # Z_T [n, D]
+            true = th.stack([held_out_frames[i][held_out[i].length - 1 - s] for i in chosen])
+            hops, rest = [], s  # recall's own split of s into lags, largest first
+            while rest > 0:
+                rest, lag = hop_parent(rest, aerr.lags, jump=True)
+                hops.insert(0, lag)
             recalled = {}
             for order in sorted(set(itertools.permutations(hops))):
                 latents = start
