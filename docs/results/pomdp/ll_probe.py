@@ -31,7 +31,7 @@ import numpy as np
 import torch as th
 
 import envs  # noqa: F401  (registers the -P / -V ids)
-from envs.pomdp import POMDP_TASKS
+from envs.pomdp import POMDP_TASKS, import_base_dependency
 from sb3_aerr import SAC
 
 TASK = "LunarLanderContinuous-P-v0"
@@ -48,6 +48,7 @@ def rollouts(
     repeated at the start (Gymnasium's ``FrameStackObservation``).
     """
     kept = list(POMDP_TASKS[task].indices)
+    import_base_dependency(POMDP_TASKS[task].base_id)  # pybullet_envs_gymnasium registers the Bullet bases
     env = gym.make(POMDP_TASKS[task].base_id)
     velocities = [i for i in range(env.observation_space.shape[0]) if i not in kept]  # the hidden dimensions
     policy = model.policy
@@ -95,7 +96,7 @@ def stacked(observed: np.ndarray, frames: int) -> np.ndarray:
     return np.concatenate([padded[frames - 1 - k : len(padded) - k] for k in range(frames)], axis=1)
 
 
-def linear_r2(x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray, y_test: np.ndarray) -> list[float]:
+def linear_r2(x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray, y_test: np.ndarray) -> list[float | None]:
     """
     R2 per target of a least-squares linear probe with intercept, in float64. Not ridge: consecutive
     positions differ by a few thousandths of their spread, and a ridge penalty of a usual size removes
@@ -105,16 +106,22 @@ def linear_r2(x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray, y_te
     b = np.c_[x_test.astype(np.float64), np.ones(len(x_test))]
     w = np.linalg.lstsq(a, y_train.astype(np.float64), rcond=None)[0]
     residual = ((b @ w - y_test) ** 2).mean(0)
-    return [round(float(v), 3) for v in 1 - residual / y_test.var(0)]
+    return r2_list(residual, y_test.var(0))
+
+
+def r2_list(residual: np.ndarray, variance: np.ndarray) -> list[float | None]:
+    """1 - residual / variance per target, rounded; None for a target that is constant on the test set."""
+    return [round(float(1 - r / v), 3) if v > 0 else None for r, v in zip(residual, variance, strict=True)]
 
 
 def mlp_r2(
     x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray, y_test: np.ndarray, updates: int = 3000
-) -> list[float]:
+) -> list[float | None]:
     """R2 per target of an MLP probe (two hidden layers of 128, standardised inputs and targets, Adam)."""
     th.manual_seed(0)
     mean, std = x_train.mean(0), x_train.std(0) + 1e-6
     y_mean, y_std = y_train.mean(0), y_train.std(0)
+    y_std = np.where(y_std > 0, y_std, 1.0)  # a constant target (HalfCheetah's vertical body speed in 2D) stays 0
     xf = th.as_tensor((x_train - mean) / std, dtype=th.float32)
     yf = th.as_tensor((y_train - y_mean) / y_std, dtype=th.float32)
     net = th.nn.Sequential(
@@ -133,7 +140,7 @@ def mlp_r2(
         optimizer.step()
     with th.no_grad():
         predicted = net(th.as_tensor((x_test - mean) / std, dtype=th.float32)).numpy() * y_std + y_mean
-    return [round(float(v), 3) for v in 1 - ((predicted - y_test) ** 2).mean(0) / y_test.var(0)]
+    return r2_list(((predicted - y_test) ** 2).mean(0), y_test.var(0))
 
 
 def main() -> None:
@@ -142,7 +149,10 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--seed", type=int, default=3_000_000)
     parser.add_argument(
-        "--task", default=TASK, help="the -P task (Pendulum-P-v0: the hidden dimension is the angular velocity)"
+        "--task",
+        default=TASK,
+        help="the -P task (Pendulum-P-v0: the hidden dimension is the angular velocity; HalfCheetahBullet-P-v0: "
+        "the body's and the joints' velocities)",
     )
     args = parser.parse_args()
     th.set_num_threads(1)
