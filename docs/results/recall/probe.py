@@ -115,9 +115,9 @@ def main() -> None:
     rows = []
     with th.no_grad():
         for i, k in enumerate(lags):
-            last = [i for i, e in enumerate(held_out) if e.length > k]
-            z_last = th.tensor(np.stack([held_out[i].latents[-1] for i in last]))
-            o_last = th.tensor(np.stack([held_frames[i][held_out[i].length - 1 - k] for i in last]))
+            last = [(e, f) for e, f in zip(held_out, held_frames, strict=True) if e.length > k]
+            z_last = th.tensor(np.stack([e.latents[-1] for e, _ in last]))
+            o_last = th.tensor(np.stack([f[e.length - 1 - k] for e, f in last]))
             index = th.full((len(last),), i)
             mse_last = (probe((z_last - center) / scale, index) - o_last).pow(2).mean().item()
             chosen = held_index == i
