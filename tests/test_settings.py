@@ -167,6 +167,38 @@ def test_sac_input_latent_obs_feeds_the_features_beside_the_latent(tmp_path):
         SAC(AERRPolicy, CountingImageEnv(12), policy_kwargs={**TINY_IMAGE, "sac_input": "obs"})
 
 
+def test_sac_input_latent_recall_feeds_the_recalled_past_observations(tmp_path):
+    env = BitMemoryEnv()
+    kwargs = dict(latent_dim=8, lags=(1, 2), encoder_net_arch=[16], decoder_net_arch=[16], prior_net_arch=[16])
+    model = SAC(
+        AERRPolicy,
+        env,
+        learning_starts=30,
+        batch_size=8,
+        policy_kwargs={**kwargs, "net_arch": [8], "sac_input": "latent_recall"},
+        seed=0,
+        device="cpu",
+    )
+    policy, obs_dim = model.policy, env.observation_space.shape[0]
+    assert model.actor.features_dim == 8 + obs_dim + 2 * obs_dim  # mu_t, O_t, the recall of O_{t-1} and O_{t-2}
+    latents = th.randn(3, 8)
+    features = th.randn(3, obs_dim)
+    actor_input = policy.actor_input(latents, features)
+    recalled = policy.aerr.decode(latents).past_observations
+    assert th.equal(actor_input[:, :8], latents) and th.equal(actor_input[:, 8 : 8 + obs_dim], features)
+    assert th.allclose(actor_input[:, 8 + obs_dim :], recalled.flatten(1))
+    # SAC's losses never train the decoder through its input.
+    latents.requires_grad_(True)
+    assert not policy.actor_input(latents.detach(), features)[:, 8:].requires_grad
+    model.learn(50)
+    model.save(tmp_path / "latent_recall")
+    assert SAC.load(tmp_path / "latent_recall", device="cpu").policy.sac_input == "latent_recall"
+    with pytest.raises(ValueError, match="latent_recall.*obs_lags"):
+        SAC(AERRPolicy, env, policy_kwargs={**kwargs, "sac_input": "latent_recall", "obs_lags": ()})
+    with pytest.raises(ValueError, match="vector observation part"):  # images are recalled through the lag heads
+        tiny_image_model(sac_input="latent_recall")
+
+
 def test_acting_runs_the_image_networks_in_float32():
     model = SAC(AERRPolicy, CountingImageEnv(12), policy_kwargs={**TINY_IMAGE, "conv_dtype": "bfloat16"}, seed=0)
     policy = model.policy

@@ -27,6 +27,7 @@ from sb3_aerr.common.torch_layers import (
     LatentExtractor,
     default_channels,
     observation_parts,
+    recall_dim,
     validate_aerr_config,
     validate_conv_layers,
     validate_obs_lags,
@@ -197,7 +198,7 @@ def resolve_lags(
     return latent_dim, lags, validate_obs_lags(obs_lags, lags, observation_space)  # type: ignore[return-value]
 
 
-SAC_INPUTS: tuple[str, ...] = ("latent", "latent_obs")
+SAC_INPUTS: tuple[str, ...] = ("latent", "latent_obs", "latent_recall")
 
 
 def resolve_betas(beta: float | Mapping[str, float], priors: Sequence[str]) -> dict[str, float]:
@@ -298,9 +299,11 @@ class AERRPolicy(SACPolicy):
     :param latent_norm: What the actor and critic read of ``mu_t``: ``"none"`` (the latent, the paper),
         ``"batch"`` (each dimension standardised, :class:`~sb3_aerr.common.torch_layers.LatentExtractor`)
         or ``"layer"`` (SAC-AE's ``tanh(LayerNorm(mu_t))``)
-    :param sac_input: What the actor and critic are fed: ``"latent"`` (``mu_t``, the paper) or
+    :param sac_input: What the actor and critic are fed: ``"latent"`` (``mu_t``, the paper),
         ``"latent_obs"`` (``mu_t`` beside the trunk features of ``O_t``, detached: SAC reads the current
-        observation directly and the memory for what it lacks)
+        observation directly and the memory for what it lacks) or ``"latent_recall"`` (``"latent_obs"``
+        and the decoder's recall of the past observations ``O_{t-k}``, ``k`` in ``obs_lags``, from ``mu_t``,
+        detached: a stack of the recent observations read out of the memory; vector parts, needs ``obs_lags``)
     :param linear_skip: Give the posterior, the priors and the decoder's vector heads a linear path beside
         their MLPs, zero at initialisation. A delay line of recent observations is then exactly
         representable, which a ReLU MLP only approximates
@@ -538,8 +541,15 @@ class AERRPolicy(SACPolicy):
         image_channels = default_channels(len(conv_layers)) if image_channels is None else tuple(image_channels)
         trunk = features_extractor_class(observation_space, **trunk_kwargs)
         self.latent_space = spaces.Box(-np.inf, np.inf, (latent_dim,), np.float32)
-        # What SAC's actor and critic read: mu_t, or mu_t beside the trunk features of O_t.
-        sac_dim = latent_dim + (trunk.features_dim if sac_input == "latent_obs" else 0)
+        # What SAC's actor and critic read: mu_t, or mu_t beside the trunk features of O_t (and the recall).
+        sac_dim = latent_dim + (trunk.features_dim if sac_input != "latent" else 0)
+        if sac_input == "latent_recall":
+            if not obs_lags or recall_dim(observation_space) == 0:
+                raise ValueError(
+                    "sac_input='latent_recall' reads the recall of past vector observations: it needs obs_lags "
+                    f"and a vector observation part (obs_lags={tuple(obs_lags)})"
+                )
+            sac_dim += len(obs_lags) * recall_dim(observation_space)
         self.sac_space = spaces.Box(-np.inf, np.inf, (sac_dim,), np.float32)
         optimizer_kwargs = dict(optimizer_kwargs or {})
         if optimizer_class in (th.optim.Adam, th.optim.AdamW) and not {"fused", "foreach"} & set(optimizer_kwargs):
@@ -754,15 +764,21 @@ class AERRPolicy(SACPolicy):
 
     def actor_input(self, latents: th.Tensor, features: th.Tensor | None) -> th.Tensor:
         """
-        What the actor and critic read (``sac_input``): ``mu_t``, or ``mu_t`` beside the trunk features.
+        What the actor and critic read (``sac_input``): ``mu_t``, or ``mu_t`` beside the trunk features
+        (and, for ``"latent_recall"``, beside the decoded past observations).
 
         :param latents: ``mu_t`` ``[B, D]``
-        :param features: trunk features of ``O_t`` ``[B, F]`` (detached here); only read for ``"latent_obs"``
+        :param features: trunk features of ``O_t`` ``[B, F]`` (detached here); not read for ``"latent"``
         """
         if self.sac_input == "latent":
             return latents
-        assert features is not None, "sac_input='latent_obs' needs the trunk features of O_t"
-        return th.cat([latents, features.detach()], dim=1)
+        assert features is not None, f"sac_input={self.sac_input!r} needs the trunk features of O_t"
+        if self.sac_input == "latent_obs":
+            return th.cat([latents, features.detach()], dim=1)
+        with th.no_grad():
+            past = self.aerr.decode(latents.detach()).past_observations  # mean of O_{t-k} [B, Lo, O]
+        assert past is not None
+        return th.cat([latents, features.detach(), past.flatten(1)], dim=1)
 
     def actor_input_from_latent(self, latents: th.Tensor) -> th.Tensor:
         """:meth:`actor_input` for a latent alone (imagination), with the features of its decoded ``O_t``."""
