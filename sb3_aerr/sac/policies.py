@@ -544,12 +544,13 @@ class AERRPolicy(SACPolicy):
         # What SAC's actor and critic read: mu_t, or mu_t beside the trunk features of O_t (and the recall).
         sac_dim = latent_dim + (trunk.features_dim if sac_input != "latent" else 0)
         if sac_input == "latent_recall":
-            if not obs_lags or recall_dim(observation_space) == 0:
+            recalled_dim = recall_dim(observation_space)  # vector dims of O_{t-k}
+            if not obs_lags or recalled_dim == 0:
                 raise ValueError(
                     "sac_input='latent_recall' reads the recall of past vector observations: it needs obs_lags "
                     f"and a vector observation part (obs_lags={tuple(obs_lags)})"
                 )
-            sac_dim += len(obs_lags) * recall_dim(observation_space)
+            sac_dim += len(obs_lags) * recalled_dim
         self.sac_space = spaces.Box(-np.inf, np.inf, (sac_dim,), np.float32)
         optimizer_kwargs = dict(optimizer_kwargs or {})
         if optimizer_class in (th.optim.Adam, th.optim.AdamW) and not {"fused", "foreach"} & set(optimizer_kwargs):
@@ -762,23 +763,37 @@ class AERRPolicy(SACPolicy):
         latents = self.encode_step(observation, memory, features)
         return latents, self.actor_input(latents, features)
 
-    def actor_input(self, latents: th.Tensor, features: th.Tensor | None) -> th.Tensor:
+    def recall_input(self, latents: th.Tensor) -> th.Tensor:
+        """
+        The decoder's recall of the past vector observations from ``mu_t``, as ``"latent_recall"`` reads it:
+        the mean of ``p(O_{t-k} | Z_t)`` at each of ``obs_lags``, detached.
+
+        :param latents: ``mu_t`` ``[B, D]``
+        :return: ``[B, len(obs_lags) * O]``
+        """
+        with th.no_grad():
+            past = self.aerr.decode(latents.detach()).past_observations  # mean of O_{t-k} [B, Lo, O]
+        assert past is not None, "sac_input='latent_recall' needs obs_lags"
+        return past.flatten(1)
+
+    def actor_input(self, latents: th.Tensor, features: th.Tensor | None, recall: th.Tensor | None = None) -> th.Tensor:
         """
         What the actor and critic read (``sac_input``): ``mu_t``, or ``mu_t`` beside the trunk features
         (and, for ``"latent_recall"``, beside the decoded past observations).
 
         :param latents: ``mu_t`` ``[B, D]``
         :param features: trunk features of ``O_t`` ``[B, F]`` (detached here); not read for ``"latent"``
+        :param recall: for ``"latent_recall"``: :meth:`recall_input` of these latents, if already computed
+            (one update reads it twice, for the critic and the actor); computed here when ``None``
         """
         if self.sac_input == "latent":
             return latents
         assert features is not None, f"sac_input={self.sac_input!r} needs the trunk features of O_t"
         if self.sac_input == "latent_obs":
             return th.cat([latents, features.detach()], dim=1)
-        with th.no_grad():
-            past = self.aerr.decode(latents.detach()).past_observations  # mean of O_{t-k} [B, Lo, O]
-        assert past is not None
-        return th.cat([latents, features.detach(), past.flatten(1)], dim=1)
+        if recall is None:
+            recall = self.recall_input(latents)
+        return th.cat([latents, features.detach(), recall], dim=1)
 
     def actor_input_from_latent(self, latents: th.Tensor) -> th.Tensor:
         """:meth:`actor_input` for a latent alone (imagination), with the features of its decoded ``O_t``."""

@@ -389,13 +389,15 @@ class SAC(SB3SAC):
                 stale = (data.latents - latents).norm(dim=1) / (latents.norm(dim=1) + 1e-8)
 
             # 3. SAC on the latent. The actor never trains the encoder; the critic only if asked.
+            recalled = policy.recall_input(latents) if policy.sac_input == "latent_recall" else None  # decoded once
             critic_latents = policy.actor_input(
                 scale_gradient(latents, policy.critic_encoder_weight)
                 if policy.critic_trains_encoder
                 else latents.detach(),
                 out.features,
+                recalled,
             )
-            actor_latents = policy.actor_input(latents.detach(), out.features)
+            actor_latents = policy.actor_input(latents.detach(), out.features, recalled)
             if self.use_sde:
                 self.actor.reset_noise()
             actions_pi, log_prob = self.actor.action_log_prob(actor_latents)

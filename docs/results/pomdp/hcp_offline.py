@@ -23,16 +23,14 @@ second, beside the same probe on the 4-frame stack's input ``o_t .. o_{t-3}``.
 Rows go to OUT/NAME_sSEED.jsonl (--out, default /work/notes/hcprobe).
 """
 
-import argparse
-import json
-import os
 import time
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch as th
-from ll_probe import SETTLED, linear_r2, stacked
+from ll_probe import SETTLED, linear_r2, push_frame, stacked
+from ll_probe_offline import fresh_model, offline_parser, train_in_chunks
 
 import envs  # noqa: F401  (registers the -P / -V ids)
 from envs.pomdp import POMDP_TASKS, import_base_dependency
@@ -101,8 +99,7 @@ def encode(model: SAC, episode: dict[str, np.ndarray], frames: int = 1) -> np.nd
     history: list[np.ndarray] = []
     with th.no_grad():
         for o, a in zip(episode["obs"], episode["actions"], strict=True):
-            history = (history or [o] * frames)[1:] + [o]
-            model_obs = np.stack(history) if frames > 1 else o
+            history, model_obs = push_frame(history, o, frames)
             mu = policy.encode_step(th.as_tensor(model_obs[None]), memory).numpy()  # mu_t [1, D]
             latents.append(mu[0])
             memory = policy.advance_memory(memory, mu, a[None])
@@ -125,51 +122,22 @@ def scores(model: SAC, data: list[dict[str, np.ndarray]], frames: int = 1) -> di
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--name", required=True)
-    parser.add_argument("--kwargs", default="{}")
-    parser.add_argument("--seed", type=int, default=0)
+    parser = offline_parser(__doc__ or "", chunks=3, chunk=2000, out="/work/notes/hcprobe")
     parser.add_argument("--driver", default=DRIVER)
-    parser.add_argument("--steps", type=int, default=20000)
     parser.add_argument("--noise", type=float, default=0.2)
     parser.add_argument("--episodes", type=int, default=8)
-    parser.add_argument("--chunks", type=int, default=3)
-    parser.add_argument("--chunk", type=int, default=2000)
-    parser.add_argument("--frames", type=int, default=1, help="observations stacked as the fresh model's input")
-    parser.add_argument("--out", default="/work/notes/hcprobe")
     args = parser.parse_args()
     th.set_num_threads(1)
-    os.makedirs(args.out, exist_ok=True)
     driver = SAC.load(args.driver, device="cpu")
     start = time.time()
     data = held_out(driver, args.episodes, 3_000_000)
-    env = gym.make(TASK)
-    if args.frames > 1:
-        env = gym.wrappers.FrameStackObservation(env, args.frames)
-    kwargs = eval(args.kwargs)  # a dict literal given on the command line
-    model = SAC("AERRPolicy", env, policy_kwargs=kwargs or None, buffer_size=args.steps, seed=args.seed, device="cpu")
-    model._setup_learn(1)  # the logger and the buffer's episode bookkeeping, as learn() does
+    model, env = fresh_model(TASK, args)
     collect(model, env, args.steps, CheckpointController(driver), action_noise=args.noise, seed=args.seed)
     model.num_timesteps = args.steps  # past the reward term's warm-up, as in a run at this many steps
     print(f"data in {time.time() - start:.0f} s", flush=True)
-    path = os.path.join(args.out, f"{args.name}_s{args.seed}.jsonl")
-    with open(path, "w") as out:
-        for chunk in range(args.chunks + 1):
-            if chunk:
-                model.train(gradient_steps=args.chunk, batch_size=256)
-            row = {"name": args.name, "kwargs": args.kwargs, "updates": chunk * args.chunk}
-            row.update(scores(model, data, args.frames))
-            row["sec"] = round(time.time() - start, 1)
-            row.update(
-                {
-                    k.split("/")[1]: round(v, 5)
-                    for k, v in model.logger.name_to_value.items()
-                    if k.startswith("aerr/mse") or k in ("aerr/latent_norm", "aerr/reward_weight")
-                }
-            )
-            out.write(json.dumps(row) + "\n")
-            out.flush()
-            print(json.dumps(row), flush=True)
+    train_in_chunks(
+        model, args, lambda: scores(model, data, args.frames), logged=("aerr/latent_norm", "aerr/reward_weight")
+    )
 
 
 if __name__ == "__main__":

@@ -62,8 +62,7 @@ def rollouts(
         history: list[np.ndarray] = []
         while not done:
             o = full[kept].astype(np.float32)
-            history = (history or [o] * frames)[1:] + [o]
-            model_obs = np.stack(history) if frames > 1 else o
+            history, model_obs = push_frame(history, o, frames)
             if random_actions:
                 memory = policy.initial_memory(1) if memory is None else memory
                 with th.no_grad():
@@ -88,6 +87,15 @@ def rollouts(
         observed.append(np.array(obs))
         hidden.append(np.array(vel))
     return latents, observed, hidden
+
+
+def push_frame(history: list[np.ndarray], o: np.ndarray, frames: int) -> tuple[list[np.ndarray], np.ndarray]:
+    """
+    The last ``frames`` observations with ``o`` appended, oldest first, the first one repeated at an episode's
+    start (Gymnasium's ``FrameStackObservation``), and what the model reads: that stack, or ``o`` for one frame.
+    """
+    history = (history or [o] * frames)[1:] + [o]
+    return history, np.stack(history) if frames > 1 else o
 
 
 def stacked(observed: np.ndarray, frames: int) -> np.ndarray:
