@@ -254,6 +254,9 @@ def test_bad_env_and_buffer():
         SAC(AERRPolicy, gym.make("CartPole-v1"))
     with pytest.raises(ValueError, match="too small for the longest lag"):
         SAC(AERRPolicy, BitMemoryEnv(), buffer_size=20, policy_kwargs=dict(TINY, lags=(1, 8, 32)))
+    model = SAC(AERRPolicy, BitMemoryEnv(), learning_starts=0, policy_kwargs=TINY)  # fine for a buffer filled first
+    with pytest.raises(ValueError, match=r"learning_starts=0 with an empty buffer: .* use learning_starts >= 1"):
+        model.learn(10)
 
 
 def test_non_finite_loss_stops_before_buffer_write():

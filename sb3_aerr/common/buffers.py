@@ -275,7 +275,10 @@ class AERRReplayBuffer(ReplayBuffer):
             rows[bad] = np.random.randint(0, n_rows, size=int(bad.sum()))
             envs[bad] = np.random.randint(0, self.n_envs, size=int(bad.sum()))
         else:
-            raise RuntimeError("could not sample steps with a known successor from the AERR replay buffer")
+            raise RuntimeError(
+                "could not sample steps with a known successor from the AERR replay buffer "
+                f"({n_rows} rows stored): a step is sampled once its successor is stored (learning_starts >= 1)"
+            )
         return rows, envs
 
     def preceding_steps(self, rows: np.ndarray, envs: np.ndarray, back: int) -> tuple[np.ndarray, np.ndarray]:

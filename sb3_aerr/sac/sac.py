@@ -531,6 +531,11 @@ class SAC(SB3SAC):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfSAC:
+        if self.uses_aerr and self.learning_starts < 1 and self.replay_buffer.size() == 0:
+            raise ValueError(
+                f"learning_starts={self.learning_starts} with an empty buffer: AERR-SAC trains on a step once its "
+                "successor is stored, so the first update needs two steps; use learning_starts >= 1"
+            )
         return super().learn(
             total_timesteps=total_timesteps,
             callback=callback,
