@@ -255,8 +255,13 @@ def test_bad_env_and_buffer():
     with pytest.raises(ValueError, match="too small for the longest lag"):
         SAC(AERRPolicy, BitMemoryEnv(), buffer_size=20, policy_kwargs=dict(TINY, lags=(1, 8, 32)))
     model = SAC(AERRPolicy, BitMemoryEnv(), learning_starts=0, policy_kwargs=TINY)  # fine for a buffer filled first
-    with pytest.raises(ValueError, match=r"learning_starts=0 with an empty buffer: .* use learning_starts >= 1"):
+    with pytest.raises(ValueError, match=r"learning_starts=0 with 1 env\(s\) and an empty buffer: .* >= 1"):
         model.learn(10)
+    two_envs = make_vec_env(lambda: BitMemoryEnv(), n_envs=2)
+    model = SAC(AERRPolicy, two_envs, learning_starts=1, policy_kwargs=TINY)
+    with pytest.raises(ValueError, match=r"learning_starts=1 with 2 env\(s\) .* use learning_starts >= 2"):
+        model.learn(10)
+    SAC(AERRPolicy, two_envs, learning_starts=2, batch_size=4, policy_kwargs=TINY).learn(6)  # trains from step 2
 
 
 def test_non_finite_loss_stops_before_buffer_write():

@@ -187,16 +187,39 @@ def test_sac_input_latent_recall_feeds_the_recalled_past_observations(tmp_path):
     recalled = policy.aerr.decode(latents).past_observations
     assert th.equal(actor_input[:, :8], latents) and th.equal(actor_input[:, 8 : 8 + obs_dim], features)
     assert th.allclose(actor_input[:, 8 + obs_dim :], recalled.flatten(1))
-    # SAC's losses never train the decoder through its input.
+    assert th.allclose(policy.recall_input(latents), recalled.flatten(1))  # the recall head alone, as decode has it
+    # SAC's losses reach neither the decoder nor the encoder's features through this input; mu_t keeps its graph.
     latents.requires_grad_(True)
-    assert not policy.actor_input(latents.detach(), features)[:, 8:].requires_grad
+    features.requires_grad_(True)
+    policy.aerr.zero_grad(set_to_none=True)
+    policy.actor_input(latents, features).sum().backward()
+    assert all(p.grad is None for p in policy.aerr.parameters()) and features.grad is None
+    assert latents.grad is not None and th.equal(latents.grad, th.ones_like(latents))
     model.learn(50)
     model.save(tmp_path / "latent_recall")
-    assert SAC.load(tmp_path / "latent_recall", device="cpu").policy.sac_input == "latent_recall"
+    loaded = SAC.load(tmp_path / "latent_recall", device="cpu")
+    assert loaded.policy.sac_input == "latent_recall"
+    obs = np.stack([env.observation_space.sample() for _ in range(2)])
+    actions, state = model.predict(obs, deterministic=True)
+    loaded_actions, loaded_state = loaded.predict(obs, deterministic=True)
+    np.testing.assert_allclose(loaded_actions, actions, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(loaded_state.latents, state.latents, rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="latent_recall.*obs_lags"):
         SAC(AERRPolicy, env, policy_kwargs={**kwargs, "sac_input": "latent_recall", "obs_lags": ()})
-    with pytest.raises(ValueError, match="vector observation part"):  # images are recalled through the lag heads
-        tiny_image_model(sac_input="latent_recall")
+    with pytest.raises(ValueError, match=r"vector observation part \(obs_lags=\(1,\)\)"):  # images: the lag heads
+        tiny_image_model(sac_input="latent_recall", obs_lags=(1,))
+    with pytest.raises(ValueError, match="recall_loss_weight=0 leaves untrained"):
+        SAC(AERRPolicy, env, policy_kwargs={**kwargs, "sac_input": "latent_recall", "recall_loss_weight": 0.0})
+    # With a target encoder the target critic reads the same composition, of the target encoder's mu.
+    SAC(
+        AERRPolicy,
+        env,
+        learning_starts=30,
+        batch_size=8,
+        policy_kwargs={**kwargs, "net_arch": [8], "sac_input": "latent_recall", "target_encoder_tau": 0.05},
+        seed=0,
+        device="cpu",
+    ).learn(40)
 
 
 def test_acting_runs_the_image_networks_in_float32():

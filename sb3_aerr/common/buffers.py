@@ -277,7 +277,7 @@ class AERRReplayBuffer(ReplayBuffer):
         else:
             raise RuntimeError(
                 "could not sample steps with a known successor from the AERR replay buffer "
-                f"({n_rows} rows stored): a step is sampled once its successor is stored (learning_starts >= 1)"
+                f"({n_rows} rows stored): a step is sampled once its successor is stored (learning_starts >= n_envs)"
             )
         return rows, envs
 

@@ -776,6 +776,16 @@ class AERRModel(nn.Module):
             recalled = recalled.view(-1, len(self.obs_lags), self.recall_dim)  # [B, Lo, O]
         return AERRDecoded(observations, actions, self.first_head(hidden), lags, recalled)
 
+    def decode_past_observations(self, latents: th.Tensor) -> th.Tensor:
+        """
+        Means of ``p(O_{t-k} | Z_t)`` of the vector parts at each of ``obs_lags`` alone (the recall head of
+        :meth:`decode`, without the other heads), ``[B, Lo, O]``.
+        """
+        if not self.recall_dim:
+            raise ValueError("this model recalls no past vector observations (obs_lags empty or no vector part)")
+        recalled = self._skip("recall", self.recall_head(self.decoder_torso(latents)), latents)
+        return recalled.view(-1, len(self.obs_lags), self.recall_dim)  # [B, Lo, O]
+
     def lag_mean(self, latents: th.Tensor, lag: int) -> th.Tensor:
         """The mean of ``p(Z_{t-k} | Z_t)`` for one lag ``k`` alone (one hop of recall), ``[B, D]``."""
         rows = slice(self.lags.index(lag) * self.latent_dim, (self.lags.index(lag) + 1) * self.latent_dim)

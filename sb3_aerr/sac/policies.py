@@ -550,13 +550,17 @@ class AERRPolicy(SACPolicy):
                     "sac_input='latent_recall' reads the recall of past vector observations: it needs obs_lags "
                     f"and a vector observation part (obs_lags={tuple(obs_lags)})"
                 )
+            if self.loss_weights["recall_loss_weight"] == 0:
+                raise ValueError(
+                    "sac_input='latent_recall' reads the recall head, which recall_loss_weight=0 leaves untrained"
+                )
             sac_dim += len(obs_lags) * recalled_dim
         self.sac_space = spaces.Box(-np.inf, np.inf, (sac_dim,), np.float32)
         optimizer_kwargs = dict(optimizer_kwargs or {})
         if optimizer_class in (th.optim.Adam, th.optim.AdamW) and not {"fused", "foreach"} & set(optimizer_kwargs):
             # The fused kernel is 5-7x faster than the default on CPU (11M parameters: 22 ms vs 167 ms).
             optimizer_kwargs["fused"] = True
-        # SAC's actor and critic are built on the latent space (with the features, for "latent_obs").
+        # SAC's actor and critic are built on sac_space: the latent, beside the features and the recall (sac_input).
         super().__init__(
             self.sac_space,
             action_space,
@@ -700,7 +704,8 @@ class AERRPolicy(SACPolicy):
         What the target critic reads of a step, from the target encoder (``target_encoder_tau > 0``).
 
         :param parts: the preprocessed (and augmented) observation parts of the step
-        :return: :meth:`actor_input` of the target encoder's ``mu`` ``[B, sac_dim]``
+        :return: :meth:`actor_input` of the target encoder's ``mu`` ``[B, sac_dim]`` (for ``"latent_recall"`` its
+            recall is the online decoder's reading of that ``mu``)
         """
         assert self.target_encoder is not None, "target_latents needs target_encoder_tau > 0"
         features = self.target_encoder["trunk"](self.aerr.trunk_input(parts))
@@ -772,8 +777,7 @@ class AERRPolicy(SACPolicy):
         :return: ``[B, len(obs_lags) * O]``
         """
         with th.no_grad():
-            past = self.aerr.decode(latents.detach()).past_observations  # mean of O_{t-k} [B, Lo, O]
-        assert past is not None, "sac_input='latent_recall' needs obs_lags"
+            past = self.aerr.decode_past_observations(latents.detach())  # mean of O_{t-k} [B, Lo, O]
         return past.flatten(1)
 
     def actor_input(self, latents: th.Tensor, features: th.Tensor | None, recall: th.Tensor | None = None) -> th.Tensor:
@@ -799,8 +803,9 @@ class AERRPolicy(SACPolicy):
         """:meth:`actor_input` for a latent alone (imagination), with the features of its decoded ``O_t``."""
         if self.sac_input == "latent":
             return latents
-        decoded = self.aerr.decode(latents).observations
-        return self.actor_input(latents, self.aerr.extract_features(decoded))
+        decoded = self.aerr.decode(latents)
+        recalled = None if decoded.past_observations is None else decoded.past_observations.detach().flatten(1)
+        return self.actor_input(latents, self.aerr.extract_features(decoded.observations), recalled)
 
     def advance_memory(self, memory: AERRMemory, latents: np.ndarray, scaled_actions: np.ndarray) -> AERRMemory:
         """The memory after acting: ``mu_t`` pushed onto the history, ``A_t`` (scaled) as the previous action."""

@@ -531,10 +531,12 @@ class SAC(SB3SAC):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfSAC:
-        if self.uses_aerr and self.learning_starts < 1 and self.replay_buffer.size() == 0:
+        if self.uses_aerr and self.learning_starts < self.n_envs and self.replay_buffer.size() == 0:
+            # SB3 first trains once num_timesteps > learning_starts, which grows by n_envs a step.
             raise ValueError(
-                f"learning_starts={self.learning_starts} with an empty buffer: AERR-SAC trains on a step once its "
-                "successor is stored, so the first update needs two steps; use learning_starts >= 1"
+                f"learning_starts={self.learning_starts} with {self.n_envs} env(s) and an empty buffer: AERR-SAC "
+                "trains on a step once its successor is stored, so the first update needs two steps of each env; "
+                f"use learning_starts >= {self.n_envs}"
             )
         return super().learn(
             total_timesteps=total_timesteps,

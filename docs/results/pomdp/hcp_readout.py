@@ -45,6 +45,8 @@ def main() -> None:
     args = parser.parse_args()
     th.set_num_threads(1)
     model = SAC.load(args.model, device="cpu")
+    if tuple(model.policy.obs_lags)[:1] != (1,):
+        raise SystemExit(f"{args.model}: obs_lags {tuple(model.policy.obs_lags)} do not start at 1 (O_t-1 is read)")
     data = held_out(model, args.episodes, 3_000_000)
     inputs: dict[str, list[np.ndarray]] = {"mu_t": [], "o_t + recall": [], "mu_t + o_t + recall": [], "o_t..o_t-3": []}
     change, change_decoded, errors_now, errors_back = [], [], [], []

@@ -69,8 +69,9 @@ def train_in_chunks(
 ) -> None:
     """
     ``model.train`` in ``args.chunks`` chunks of ``args.chunk`` updates at batch 256, one JSON row before the first
-    and after each: the setting, ``measure()`` and the logged ``aerr/mse*`` values and ``logged`` keys, to
-    OUT/NAME_sSEED.jsonl and stdout.
+    and after each: the setting, ``measure()``, the seconds since the first chunk began (the probes' time included)
+    and the last logged training values of ``aerr/mse*`` and of ``logged``, under their logger names (so that a
+    training ``aerr/latent_norm`` stays apart from a probe's ``latent_norm``), to OUT/NAME_sSEED.jsonl and stdout.
     """
     os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, f"{args.name}_s{args.seed}.jsonl")
@@ -84,7 +85,7 @@ def train_in_chunks(
             row["sec"] = round(time.time() - start, 1)
             row.update(
                 {
-                    k.split("/")[1]: round(v, 5)
+                    k: round(v, 5)
                     for k, v in model.logger.name_to_value.items()
                     if k.startswith("aerr/mse") or k in logged
                 }
