@@ -770,10 +770,7 @@ class AERRModel(nn.Module):
         lag_means = self.lag_head(self.lag_torso(hidden))  # [B, L * D]
         lags = self._skip("lags", lag_means, latents).view(-1, len(self.lags), self.latent_dim)  # [B, L, D]
         actions = self._skip("action", self.action_head(hidden), latents)
-        recalled = None
-        if self.recall_dim:
-            recalled = self._skip("recall", self.recall_head(hidden), latents)
-            recalled = recalled.view(-1, len(self.obs_lags), self.recall_dim)  # [B, Lo, O]
+        recalled = self._recall_means(hidden, latents) if self.recall_dim else None
         return AERRDecoded(observations, actions, self.first_head(hidden), lags, recalled)
 
     def decode_past_observations(self, latents: th.Tensor) -> th.Tensor:
@@ -783,7 +780,11 @@ class AERRModel(nn.Module):
         """
         if not self.recall_dim:
             raise ValueError("this model recalls no past vector observations (obs_lags empty or no vector part)")
-        recalled = self._skip("recall", self.recall_head(self.decoder_torso(latents)), latents)
+        return self._recall_means(self.decoder_torso(latents), latents)
+
+    def _recall_means(self, hidden: th.Tensor, latents: th.Tensor) -> th.Tensor:
+        """The recall head (with its linear path) on the decoder torso's output ``[B, H]``: ``[B, Lo, O]``."""
+        recalled = self._skip("recall", self.recall_head(hidden), latents)
         return recalled.view(-1, len(self.obs_lags), self.recall_dim)  # [B, Lo, O]
 
     def lag_mean(self, latents: th.Tensor, lag: int) -> th.Tensor:
