@@ -10,7 +10,7 @@ from sb3_aerr.bench.tasks import BitMemoryEnv
 TINY = dict(latent_dim=8, encoder_net_arch=[16], decoder_net_arch=[16], prior_net_arch=[16], net_arch=[16])
 
 
-def filled_model(lags) -> SAC:
+def filled_model(lags, **kwargs) -> SAC:
     model = SAC(
         AERRPolicy,
         BitMemoryEnv(episode_length=40),
@@ -18,7 +18,7 @@ def filled_model(lags) -> SAC:
         buffer_size=1000,
         batch_size=32,
         seed=0,
-        policy_kwargs=dict(TINY, lags=lags),
+        policy_kwargs=dict(TINY, lags=lags, **kwargs),
         device="cpu",
     )
     model.learn(200)  # warm-up only: the buffer fills, no update yet
@@ -37,16 +37,19 @@ def capture_samples(model: SAC) -> list:
     return captured
 
 
+@pytest.mark.parametrize("sac_input", ["latent", "latent_recall"])
 @pytest.mark.parametrize("lags", [(1,), (1, 2, 4, 8, 16, 32)])
-def test_one_update_runs_each_network_on_single_steps(lags):
-    model = filled_model(lags)
+def test_one_update_runs_each_network_on_single_steps(lags, sac_input):
+    model = filled_model(lags, sac_input=sac_input)
     aerr = model.policy.aerr
     calls: dict[str, list[tuple[int, ...]]] = {"trunk": [], "posterior": [], "decoder": []}
     hooks = [
         aerr.trunk.register_forward_hook(lambda m, i, o: calls["trunk"].append(tuple(i[0].shape))),
         aerr.posterior.register_forward_hook(lambda m, i, o: calls["posterior"].append(tuple(i[0].shape))),
         aerr.decoder_torso.register_forward_hook(lambda m, i, o: calls["decoder"].append(tuple(i[0].shape))),
+        aerr.decoder_torso.register_forward_hook(lambda m, i, o: decoder_grad.append(th.is_grad_enabled())),
     ]
+    decoder_grad: list[bool] = []
     captured = capture_samples(model)
     model.train(gradient_steps=1, batch_size=32)
     for hook in hooks:
@@ -54,7 +57,10 @@ def test_one_update_runs_each_network_on_single_steps(lags):
     # t with grad and t+1 without: two encoder passes and one decode, whatever the longest lag
     assert calls["trunk"] == [(32, 3), (32, 3)]
     assert len(calls["posterior"]) == 2 and all(shape[0] == 32 for shape in calls["posterior"])
-    assert calls["decoder"] == [(32, 8)]
+    # One decode trains the VAE. With sac_input="latent_recall" the actor and critic also read the recall of mu_t
+    # and of the bootstrap step's mu, decoded from the same single steps without a graph.
+    recalls = 2 if sac_input == "latent_recall" else 0
+    assert calls["decoder"] == [(32, 8)] * (1 + recalls) and decoder_grad == [True] + [False] * recalls
     data = captured[0]
     for name in ("context", "next_context", "context_mask", "latents"):
         tensor = getattr(data, name)
