@@ -43,18 +43,18 @@ def test_one_update_runs_each_network_on_single_steps(lags, sac_input):
     model = filled_model(lags, sac_input=sac_input)
     aerr = model.policy.aerr
     calls: dict[str, list[tuple[int, ...]]] = {"trunk": [], "posterior": [], "decoder": []}
+    decoder_grad: list[bool] = []  # whether each decode builds a graph
     hooks = [
         aerr.trunk.register_forward_hook(lambda m, i, o: calls["trunk"].append(tuple(i[0].shape))),
         aerr.posterior.register_forward_hook(lambda m, i, o: calls["posterior"].append(tuple(i[0].shape))),
         aerr.decoder_torso.register_forward_hook(lambda m, i, o: calls["decoder"].append(tuple(i[0].shape))),
         aerr.decoder_torso.register_forward_hook(lambda m, i, o: decoder_grad.append(th.is_grad_enabled())),
     ]
-    decoder_grad: list[bool] = []
     captured = capture_samples(model)
     model.train(gradient_steps=1, batch_size=32)
     for hook in hooks:
         hook.remove()
-    # t with grad and t+1 without: two encoder passes and one decode, whatever the longest lag
+    # t with grad and t+1 without: two encoder passes and one decode with grad, whatever the longest lag
     assert calls["trunk"] == [(32, 3), (32, 3)]
     assert len(calls["posterior"]) == 2 and all(shape[0] == 32 for shape in calls["posterior"])
     # One decode trains the VAE. With sac_input="latent_recall" the actor and critic also read the recall of mu_t
