@@ -37,10 +37,13 @@ def capture_samples(model: SAC) -> list:
     return captured
 
 
-@pytest.mark.parametrize("sac_input", ["latent", "latent_recall"])
+@pytest.mark.parametrize(
+    "sac_input, critic_input",
+    [("latent", None), ("latent_recall", None), ("latent_past", None), ("latent", "latent_recall")],
+)
 @pytest.mark.parametrize("lags", [(1,), (1, 2, 4, 8, 16, 32)])
-def test_one_update_runs_each_network_on_single_steps(lags, sac_input):
-    model = filled_model(lags, sac_input=sac_input)
+def test_one_update_runs_each_network_on_single_steps(lags, sac_input, critic_input):
+    model = filled_model(lags, sac_input=sac_input, critic_input=critic_input)
     aerr = model.policy.aerr
     calls: dict[str, list[tuple[int, ...]]] = {"trunk": [], "posterior": [], "decoder": []}
     decoder_grad: list[bool] = []  # whether each decode builds a graph
@@ -57,9 +60,9 @@ def test_one_update_runs_each_network_on_single_steps(lags, sac_input):
     # t with grad and t+1 without: two encoder passes and one decode with grad, whatever the longest lag
     assert calls["trunk"] == [(32, 3), (32, 3)]
     assert len(calls["posterior"]) == 2 and all(shape[0] == 32 for shape in calls["posterior"])
-    # One decode trains the VAE. With sac_input="latent_recall" the actor and critic also read the recall of mu_t
-    # and of the bootstrap step's mu, decoded from the same single steps without a graph.
-    recalls = 2 if sac_input == "latent_recall" else 0
+    # One decode trains the VAE. With the recall in SAC's input (the actor's or the critic's) it also reads the
+    # recall of mu_t and of the bootstrap step's mu, decoded once each from the same single steps without a graph.
+    recalls = 2 if {"latent_recall", "latent_past"} & {sac_input, critic_input} else 0
     assert calls["decoder"] == [(32, 8)] * (1 + recalls) and decoder_grad == [True] + [False] * recalls
     data = captured[0]
     for name in ("context", "next_context", "context_mask", "latents"):

@@ -1,5 +1,7 @@
 """AERRPolicy settings: defaults by observation space, the latent the actor and critic read, conv precision."""
 
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -167,18 +169,18 @@ def test_sac_input_latent_obs_feeds_the_features_beside_the_latent(tmp_path):
         SAC(AERRPolicy, CountingImageEnv(12), policy_kwargs={**TINY_IMAGE, "sac_input": "obs"})
 
 
+SMALL_VECTOR = dict(latent_dim=8, lags=(1, 2), encoder_net_arch=[16], decoder_net_arch=[16], prior_net_arch=[16])
+
+
+def small_vector_model(env: gym.Env, **policy_kwargs: Any) -> SAC:
+    """A small AERR-SAC on a vector task, SAC's heads of 8, learning from step 30 at batch 8."""
+    kwargs = {**SMALL_VECTOR, "net_arch": [8], **policy_kwargs}
+    return SAC(AERRPolicy, env, learning_starts=30, batch_size=8, policy_kwargs=kwargs, seed=0, device="cpu")
+
+
 def test_sac_input_latent_recall_feeds_the_recalled_past_observations(tmp_path):
-    env = BitMemoryEnv()
-    kwargs = dict(latent_dim=8, lags=(1, 2), encoder_net_arch=[16], decoder_net_arch=[16], prior_net_arch=[16])
-    model = SAC(
-        AERRPolicy,
-        env,
-        learning_starts=30,
-        batch_size=8,
-        policy_kwargs={**kwargs, "net_arch": [8], "sac_input": "latent_recall"},
-        seed=0,
-        device="cpu",
-    )
+    env, kwargs = BitMemoryEnv(), SMALL_VECTOR
+    model = small_vector_model(env, sac_input="latent_recall")
     policy, obs_dim = model.policy, env.observation_space.shape[0]
     assert model.actor.features_dim == 8 + obs_dim + 2 * obs_dim  # mu_t, O_t, the recall of O_{t-1} and O_{t-2}
     latents = th.randn(3, 8)
@@ -211,15 +213,60 @@ def test_sac_input_latent_recall_feeds_the_recalled_past_observations(tmp_path):
     with pytest.raises(ValueError, match="recall_loss_weight=0 leaves untrained"):
         SAC(AERRPolicy, env, policy_kwargs={**kwargs, "sac_input": "latent_recall", "recall_loss_weight": 0.0})
     # With a target encoder the target critic reads the same composition, of the target encoder's mu.
-    SAC(
-        AERRPolicy,
-        env,
-        learning_starts=30,
-        batch_size=8,
-        policy_kwargs={**kwargs, "net_arch": [8], "sac_input": "latent_recall", "target_encoder_tau": 0.05},
-        seed=0,
-        device="cpu",
-    ).learn(40)
+    small_vector_model(env, sac_input="latent_recall", target_encoder_tau=0.05).learn(40)
+
+
+def test_sac_input_latent_past_feeds_the_recall_without_the_observation(tmp_path):
+    env, kwargs = BitMemoryEnv(), SMALL_VECTOR
+    model = small_vector_model(env, sac_input="latent_past")
+    policy, obs_dim = model.policy, env.observation_space.shape[0]
+    assert model.actor.features_dim == 8 + 2 * obs_dim  # mu_t and the recall of O_{t-1} and O_{t-2}
+    latents = th.randn(3, 8, requires_grad=True)
+    actor_input = policy.actor_input(latents, None)  # O_t is not read
+    assert th.equal(actor_input[:, :8], latents) and th.allclose(actor_input[:, 8:], policy.recall_input(latents))
+    policy.aerr.zero_grad(set_to_none=True)
+    actor_input.sum().backward()
+    assert all(p.grad is None for p in policy.aerr.parameters()) and th.equal(latents.grad, th.ones_like(latents))
+    model.learn(50)
+    model.save(tmp_path / "latent_past")
+    loaded = SAC.load(tmp_path / "latent_past", device="cpu")
+    obs = np.stack([env.observation_space.sample() for _ in range(2)])
+    np.testing.assert_allclose(
+        loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0], rtol=1e-5, atol=1e-6
+    )
+    with pytest.raises(ValueError, match="sac_input='latent_past' reads the recall.*obs_lags"):
+        SAC(AERRPolicy, env, policy_kwargs={**kwargs, "sac_input": "latent_past", "obs_lags": ()})
+
+
+def test_critic_input_feeds_the_critic_alone(tmp_path):
+    env, kwargs = BitMemoryEnv(), SMALL_VECTOR
+    model = small_vector_model(env, critic_input="latent_recall")
+    policy, obs_dim = model.policy, env.observation_space.shape[0]
+    critic_dim = 8 + obs_dim + 2 * obs_dim  # mu_t, O_t, the recall of O_{t-1} and O_{t-2}
+    assert policy.sac_input == "latent" and model.actor.features_dim == 8  # the actor acts on mu_t alone
+    assert model.critic.features_extractor.features_dim == model.critic_target.features_extractor.features_dim
+    assert model.critic.features_extractor.features_dim == critic_dim
+    assert model.critic.q_networks[0][0].in_features == critic_dim + model.action_space.shape[0]
+    latents, features = th.randn(3, 8), th.randn(3, obs_dim)
+    assert th.equal(policy.actor_input(latents, features), latents)
+    th.testing.assert_close(
+        policy.critic_view(latents, features), th.cat([latents, features, policy.recall_input(latents)], dim=1)
+    )
+    model.learn(50)
+    model.save(tmp_path / "critic_input")
+    loaded = SAC.load(tmp_path / "critic_input", device="cpu")
+    assert (loaded.policy.sac_input, loaded.policy.critic_input) == ("latent", "latent_recall")
+    th.testing.assert_close(loaded.critic.state_dict(), model.critic.state_dict())
+    # None (the default) is the actor's input, as before the option existed.
+    same = SAC(AERRPolicy, env, policy_kwargs={**kwargs, "sac_input": "latent_obs"}, device="cpu")
+    assert same.policy.critic_input == "latent_obs"
+    assert same.critic.features_extractor.features_dim == same.actor.features_dim
+    with pytest.raises(ValueError, match="critic_input must be one of"):
+        SAC(AERRPolicy, env, policy_kwargs={**kwargs, "critic_input": "recall"})
+    with pytest.raises(ValueError, match="critic_input='latent_recall' reads the recall.*obs_lags"):
+        SAC(AERRPolicy, env, policy_kwargs={**kwargs, "critic_input": "latent_recall", "obs_lags": ()})
+    # With a target encoder the target critic reads the critic's composition, of the target encoder's mu.
+    small_vector_model(env, critic_input="latent_recall", target_encoder_tau=0.05).learn(40)
 
 
 def test_acting_runs_the_image_networks_in_float32():

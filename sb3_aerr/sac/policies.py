@@ -8,6 +8,7 @@ from typing import Any, cast
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, FlattenExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
@@ -198,7 +199,10 @@ def resolve_lags(
     return latent_dim, lags, validate_obs_lags(obs_lags, lags, observation_space)  # type: ignore[return-value]
 
 
-SAC_INPUTS: tuple[str, ...] = ("latent", "latent_obs", "latent_recall")
+SAC_INPUTS: tuple[str, ...] = ("latent", "latent_obs", "latent_recall", "latent_past")
+# The inputs that read the trunk features of O_t, and those that read the decoded recall of O_{t-k}.
+READS_OBS: tuple[str, ...] = ("latent_obs", "latent_recall")
+READS_RECALL: tuple[str, ...] = ("latent_recall", "latent_past")
 
 
 def resolve_betas(beta: float | Mapping[str, float], priors: Sequence[str]) -> dict[str, float]:
@@ -299,11 +303,16 @@ class AERRPolicy(SACPolicy):
     :param latent_norm: What the actor and critic read of ``mu_t``: ``"none"`` (the latent, the paper),
         ``"batch"`` (each dimension standardised, :class:`~sb3_aerr.common.torch_layers.LatentExtractor`)
         or ``"layer"`` (SAC-AE's ``tanh(LayerNorm(mu_t))``)
-    :param sac_input: What the actor and critic are fed: ``"latent"`` (``mu_t``, the paper),
-        ``"latent_obs"`` (``mu_t`` beside the trunk features of ``O_t``, detached: SAC reads the current
-        observation directly and the memory for what it lacks) or ``"latent_recall"`` (``"latent_obs"``
-        and the decoder's recall of the past observations ``O_{t-k}``, ``k`` in ``obs_lags``, from ``mu_t``,
-        detached: a stack of the recent observations read out of the memory; vector parts, needs ``obs_lags``)
+    :param sac_input: What the actor is fed (and the critic, unless ``critic_input`` says otherwise):
+        ``"latent"`` (``mu_t``, the paper), ``"latent_obs"`` (``mu_t`` beside the trunk features of ``O_t``,
+        detached: SAC reads the current observation directly and the memory for what it lacks),
+        ``"latent_recall"`` (``"latent_obs"`` and the decoder's recall of the past observations ``O_{t-k}``,
+        ``k`` in ``obs_lags``, from ``mu_t``, detached: a stack of the recent observations read out of the
+        memory; vector parts, needs ``obs_lags``) or ``"latent_past"`` (``mu_t`` beside that recall, without
+        ``O_t``)
+    :param critic_input: What the critic (and its target) is fed, one of the ``sac_input`` values; ``None``: the
+        same as ``sac_input``. An asymmetric actor-critic: the critic's input exists only in training, so it may read
+        more than the actor acts on (e.g. ``sac_input="latent", critic_input="latent_recall"``)
     :param linear_skip: Give the posterior, the priors and the decoder's vector heads a linear path beside
         their MLPs, zero at initialisation. A delay line of recent observations is then exactly
         representable, which a ReLU MLP only approximates
@@ -430,6 +439,7 @@ class AERRPolicy(SACPolicy):
         conv_dtype: str = "float32",
         latent_norm: str = "none",
         sac_input: str = "latent",
+        critic_input: str | None = None,
         linear_skip: bool = False,
         obs_lags: Sequence[int] | str | None = None,
         recall_loss_weight: float = 1.0,
@@ -498,6 +508,9 @@ class AERRPolicy(SACPolicy):
         if sac_input not in SAC_INPUTS:
             raise ValueError(f"sac_input must be one of {SAC_INPUTS}, got {sac_input!r}")
         self.sac_input = sac_input
+        if critic_input is not None and critic_input not in SAC_INPUTS:
+            raise ValueError(f"critic_input must be one of {SAC_INPUTS} or None, got {critic_input!r}")
+        self.critic_input = sac_input if critic_input is None else critic_input
         self.refresh_run = check_count("refresh_run", refresh_run)
         self.refresh_sweep_every = check_count("refresh_sweep_every", refresh_sweep_every)
         self.target_encoder_tau = check_unit_interval("target_encoder_tau", target_encoder_tau)
@@ -542,25 +555,31 @@ class AERRPolicy(SACPolicy):
         trunk = features_extractor_class(observation_space, **trunk_kwargs)
         self.latent_space = spaces.Box(-np.inf, np.inf, (latent_dim,), np.float32)
         # What SAC's actor and critic read: mu_t, or mu_t beside the trunk features of O_t (and the recall).
-        sac_dim = latent_dim + (trunk.features_dim if sac_input != "latent" else 0)
-        if sac_input == "latent_recall":
-            recalled_dim = recall_dim(observation_space)  # vector dims of O_{t-k}
+        recalled_dim = recall_dim(observation_space)  # vector dims of O_{t-k}
+        for name, kind in (("sac_input", sac_input), ("critic_input", self.critic_input)):
+            if kind not in READS_RECALL:
+                continue
             if not obs_lags or recalled_dim == 0:
                 raise ValueError(
-                    "sac_input='latent_recall' reads the recall of past vector observations: it needs obs_lags "
+                    f"{name}={kind!r} reads the recall of past vector observations: it needs obs_lags "
                     f"and a vector observation part (obs_lags={tuple(obs_lags)})"
                 )
             if self.loss_weights["recall_loss_weight"] == 0:
-                raise ValueError(
-                    "sac_input='latent_recall' reads the recall head, which recall_loss_weight=0 leaves untrained"
-                )
-            sac_dim += len(obs_lags) * recalled_dim
-        self.sac_space = spaces.Box(-np.inf, np.inf, (sac_dim,), np.float32)
+                raise ValueError(f"{name}={kind!r} reads the recall head, which recall_loss_weight=0 leaves untrained")
+
+        def input_space(kind: str) -> spaces.Box:
+            dim = latent_dim + (trunk.features_dim if kind in READS_OBS else 0)
+            dim += len(obs_lags) * recalled_dim if kind in READS_RECALL else 0
+            return spaces.Box(-np.inf, np.inf, (dim,), np.float32)
+
+        self.sac_space = input_space(sac_input)
+        self.critic_space = self.sac_space if self.critic_input == sac_input else input_space(self.critic_input)
         optimizer_kwargs = dict(optimizer_kwargs or {})
         if optimizer_class in (th.optim.Adam, th.optim.AdamW) and not {"fused", "foreach"} & set(optimizer_kwargs):
             # The fused kernel is 5-7x faster than the default on CPU (11M parameters: 22 ms vs 167 ms).
             optimizer_kwargs["fused"] = True
-        # SAC's actor and critic are built on sac_space: the latent, beside the features and the recall (sac_input).
+        # SAC's actor is built on sac_space, its critics on critic_space (make_critic): the latent, beside the
+        # features and the recall (sac_input, critic_input).
         super().__init__(
             self.sac_space,
             action_space,
@@ -604,6 +623,7 @@ class AERRPolicy(SACPolicy):
             conv_dtype=conv_dtype,
             latent_norm=latent_norm,
             sac_input=sac_input,
+            critic_input=critic_input,
             linear_skip=linear_skip,
             obs_lags=obs_lags,
             conv_layers=[list(layer) for layer in conv_layers],
@@ -704,14 +724,14 @@ class AERRPolicy(SACPolicy):
         What the target critic reads of a step, from the target encoder (``target_encoder_tau > 0``).
 
         :param parts: the preprocessed (and augmented) observation parts of the step
-        :return: :meth:`actor_input` of the target encoder's ``mu`` ``[B, sac_dim]`` (for ``"latent_recall"`` its
+        :return: :meth:`critic_view` of the target encoder's ``mu`` ``[B, critic_dim]`` (for ``"latent_recall"`` its
             recall is the online decoder's reading of that ``mu``)
         """
         assert self.target_encoder is not None, "target_latents needs target_encoder_tau > 0"
         features = self.target_encoder["trunk"](self.aerr.trunk_input(parts))
         inputs = self.aerr._posterior_inputs(features, prev_actions, firsts, context, context_mask)
         posterior = cast(GaussianHead, self.target_encoder["posterior"])
-        return self.actor_input(posterior.mean(inputs), features)
+        return self.critic_view(posterior.mean(inputs), features)
 
     # --- recurrent acting -------------------------------------------------------------
     @property
@@ -780,24 +800,51 @@ class AERRPolicy(SACPolicy):
             past = self.aerr.decode_past_observations(latents.detach())  # mean of O_{t-k} [B, Lo, O]
         return past.flatten(1)
 
-    def actor_input(self, latents: th.Tensor, features: th.Tensor | None, recall: th.Tensor | None = None) -> th.Tensor:
+    def sac_view(
+        self, kind: str, latents: th.Tensor, features: th.Tensor | None, recall: th.Tensor | None = None
+    ) -> th.Tensor:
         """
-        What the actor and critic read (``sac_input``): ``mu_t``, or ``mu_t`` beside the trunk features
-        (and, for ``"latent_recall"``, beside the decoded past observations).
+        One of the inputs SAC can read (``SAC_INPUTS``): ``mu_t``, or ``mu_t`` beside the trunk features
+        (``"latent_obs"``), the decoded past observations (``"latent_past"``) or both (``"latent_recall"``).
 
+        :param kind: ``"latent"``, ``"latent_obs"``, ``"latent_recall"`` or ``"latent_past"``
         :param latents: ``mu_t`` ``[B, D]``
-        :param features: trunk features of ``O_t`` ``[B, F]`` (detached here); not read for ``"latent"``
-        :param recall: for ``"latent_recall"``: :meth:`recall_input` of these latents, if already computed
-            (one update reads it twice, for the critic and the actor); computed here when ``None``
+        :param features: trunk features of ``O_t`` ``[B, F]`` (detached here); read for ``"latent_obs"`` and
+            ``"latent_recall"``
+        :param recall: for ``"latent_recall"`` and ``"latent_past"``: :meth:`recall_input` of these latents, if
+            already computed (one update reads it up to three times, for the critic and the actor); computed here
+            when ``None``
         """
-        if self.sac_input == "latent":
-            return latents
-        assert features is not None, f"sac_input={self.sac_input!r} needs the trunk features of O_t"
-        if self.sac_input == "latent_obs":
-            return th.cat([latents, features.detach()], dim=1)
-        if recall is None:
-            recall = self.recall_input(latents)
-        return th.cat([latents, features.detach(), recall], dim=1)
+        parts = [latents]
+        if kind in READS_OBS:
+            assert features is not None, f"{kind!r} needs the trunk features of O_t"
+            parts.append(features.detach())
+        if kind in READS_RECALL:
+            parts.append(self.recall_input(latents) if recall is None else recall)
+        return latents if len(parts) == 1 else th.cat(parts, dim=1)
+
+    def actor_input(self, latents: th.Tensor, features: th.Tensor | None, recall: th.Tensor | None = None) -> th.Tensor:
+        """What the actor reads (``sac_input``), :meth:`sac_view` ``[B, sac_dim]``."""
+        return self.sac_view(self.sac_input, latents, features, recall)
+
+    def critic_view(self, latents: th.Tensor, features: th.Tensor | None, recall: th.Tensor | None = None) -> th.Tensor:
+        """What the critic and its target read (``critic_input``), :meth:`sac_view` ``[B, critic_dim]``."""
+        return self.sac_view(self.critic_input, latents, features, recall)
+
+    @property
+    def reads_recall(self) -> bool:
+        """Whether the actor or the critic reads the decoded recall (``"latent_recall"``, ``"latent_past"``)."""
+        return self.sac_input in READS_RECALL or self.critic_input in READS_RECALL
+
+    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> ContinuousCritic:
+        """SB3's critic, built on :attr:`critic_space` (what ``critic_input`` feeds it) instead of the actor's."""
+        if self.critic_space is self.sac_space:
+            return super().make_critic(features_extractor)
+        assert features_extractor is None, "the critic never shares the actor's extractor"
+        extractor = self.features_extractor_class(self.critic_space, **self.features_extractor_kwargs)
+        critic_kwargs: dict[str, Any] = dict(self.critic_kwargs, observation_space=self.critic_space)
+        critic_kwargs.update(features_extractor=extractor, features_dim=extractor.features_dim)
+        return ContinuousCritic(**critic_kwargs).to(self.device)
 
     def actor_input_from_latent(self, latents: th.Tensor) -> th.Tensor:
         """:meth:`actor_input` for a latent alone (imagination), with the features of its decoded ``O_t``."""

@@ -377,10 +377,11 @@ class SAC(SB3SAC):
                 next_latents = aerr.posterior_from_features(
                     next_features, data.bootstrap_prev_actions, not_first, next_context, data.bootstrap_context_mask
                 ).mean
-                next_input = policy.actor_input(next_latents, next_features)
+                next_recall = policy.recall_input(next_latents) if policy.reads_recall else None  # decoded once
+                next_input = policy.actor_input(next_latents, next_features, next_recall)
                 # What the target critic reads: the same step through the target encoder, if there is one.
                 target_input = (
-                    next_input
+                    policy.critic_view(next_latents, next_features, next_recall)
                     if policy.target_encoder is None
                     else policy.target_latents(
                         boot_parts, data.bootstrap_prev_actions, not_first, next_context, data.bootstrap_context_mask
@@ -389,8 +390,8 @@ class SAC(SB3SAC):
                 stale = (data.latents - latents).norm(dim=1) / (latents.norm(dim=1) + 1e-8)
 
             # 3. SAC on the latent. The actor never trains the encoder; the critic only if asked.
-            recalled = policy.recall_input(latents) if policy.sac_input == "latent_recall" else None  # decoded once
-            critic_latents = policy.actor_input(
+            recalled = policy.recall_input(latents) if policy.reads_recall else None  # decoded once
+            critic_latents = policy.critic_view(
                 scale_gradient(latents, policy.critic_encoder_weight)
                 if policy.critic_trains_encoder
                 else latents.detach(),
@@ -398,6 +399,12 @@ class SAC(SB3SAC):
                 recalled,
             )
             actor_latents = policy.actor_input(latents.detach(), out.features, recalled)
+            # What the critic reads of the same step for the actor's loss: detached, as the actor's input is.
+            critic_of_actor = (
+                actor_latents
+                if policy.critic_input == policy.sac_input
+                else policy.critic_view(latents.detach(), out.features, recalled)
+            )
             if self.use_sde:
                 self.actor.reset_noise()
             actions_pi, log_prob = self.actor.action_log_prob(actor_latents)
@@ -425,7 +432,7 @@ class SAC(SB3SAC):
             policy.aerr_optimizer.step()
             self.critic.optimizer.step()
 
-            min_q_pi = th.cat(self.critic(actor_latents, actions_pi), dim=1).min(dim=1, keepdim=True)[0]
+            min_q_pi = th.cat(self.critic(critic_of_actor, actions_pi), dim=1).min(dim=1, keepdim=True)[0]
             actor_loss = sac_actor_loss(log_prob, min_q_pi, ent_coef)
             self._check_finite({"train/actor_loss": actor_loss})
             self.actor.optimizer.zero_grad()
