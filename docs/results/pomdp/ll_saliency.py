@@ -7,8 +7,8 @@ actions, with its memory), recording every actor input. The sensitivity of input
 those states of ``|d a_j / d x_i|``, averaged over the action dimensions ``j`` and multiplied by the spread of ``x_i``
 over the states (its standard deviation), so that dimensions on different scales compare; the parts' sums are
 printed: ``mu_t``, the trunk features of ``O_t`` (``sac_input`` ``"latent_obs"`` and ``"latent_recall"``) and the
-recall of the past observations (``"latent_recall"``), beside the mean episode length (1000 on LunarLander: the
-lander hovered to the time limit).
+recall of the past observations (``"latent_recall"`` and ``"latent_past"``), beside the mean episode length (1000
+on LunarLander: the lander hovered to the time limit).
 
     python docs/results/pomdp/ll_saliency.py runs/llrec/LunarLanderContinuous-V-v0/aerr_sac+recall/seed2/model.zip
 
@@ -25,6 +25,7 @@ import torch as th
 
 import envs  # noqa: F401  (registers the -P / -V ids)
 from sb3_aerr import SAC
+from sb3_aerr.sac.policies import READS_OBS, READS_RECALL
 
 
 def main() -> None:
@@ -62,12 +63,13 @@ def main() -> None:
     actions = policy.actor(x, deterministic=True)  # [N, A]
     grads = [th.autograd.grad(actions[:, j].sum(), x, retain_graph=True)[0].abs() for j in range(actions.shape[1])]
     sensitivity = (th.stack(grads).mean(0) * x.detach().std(0)).mean(0).numpy()  # [sac_dim]
-    latent_dim, features_dim = policy.latent_dim, policy.aerr.trunk.features_dim
-    parts = {"mu_t": sensitivity[:latent_dim].sum()}
-    if policy.sac_input != "latent":
-        parts["O_t"] = sensitivity[latent_dim : latent_dim + features_dim].sum()
-    if policy.sac_input == "latent_recall":
-        parts["recall"] = sensitivity[latent_dim + features_dim :].sum()
+    start, features_dim = policy.latent_dim, policy.aerr.trunk.features_dim
+    parts = {"mu_t": sensitivity[:start].sum()}  # the input's order: mu_t, O_t's features, the recall
+    if policy.sac_input in READS_OBS:
+        parts["O_t"] = sensitivity[start : start + features_dim].sum()
+        start += features_dim
+    if policy.sac_input in READS_RECALL:
+        parts["recall"] = sensitivity[start:].sum()
     row = {"model": args.model, "sac_input": policy.sac_input, "mean_length": float(np.mean(lengths))}
     print(json.dumps({**row, **{name: round(float(value), 3) for name, value in parts.items()}}))
 
