@@ -724,8 +724,8 @@ class AERRPolicy(SACPolicy):
         What the target critic reads of a step, from the target encoder (``target_encoder_tau > 0``).
 
         :param parts: the preprocessed (and augmented) observation parts of the step
-        :return: :meth:`critic_view` of the target encoder's ``mu`` ``[B, critic_dim]`` (for ``"latent_recall"`` its
-            recall is the online decoder's reading of that ``mu``)
+        :return: :meth:`critic_view` of the target encoder's ``mu`` ``[B, critic_dim]`` (where it reads the recall,
+            ``"latent_recall"`` or ``"latent_past"``, that is the online decoder's reading of that ``mu``)
         """
         assert self.target_encoder is not None, "target_latents needs target_encoder_tau > 0"
         features = self.target_encoder["trunk"](self.aerr.trunk_input(parts))
