@@ -168,7 +168,7 @@ def _read_rows(path: Path) -> list[dict[str, Any]]:
 
 def _write_rows(path: Path, rows: list[dict[str, Any]], fields: Sequence[str] = tuple(FIELDS)) -> None:
     """Write ``rows`` as CSV through a temporary file, so that an interrupted write keeps the old file."""
-    tmp = path.with_suffix(".tmp")
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp")  # one per process: seeds share a folder
     with tmp.open("w", newline="") as f:
         writer = csv.DictWriter(f, fields)
         writer.writeheader()

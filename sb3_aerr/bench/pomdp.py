@@ -387,7 +387,7 @@ def write_rows(path: Path, rows: Sequence[dict[str, Any]], fields: Sequence[str]
     Write ``rows`` as CSV through a temporary file, so that an interrupted write keeps the old
     file (counts, read back as floats, are written as integers).
     """
-    tmp = path.with_suffix(".tmp")
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp")  # one per process: seeds share a folder
     with tmp.open("w", newline="") as f:
         writer = csv.DictWriter(f, list(fields), restval="")
         writer.writeheader()
