@@ -27,10 +27,8 @@ def test_update_vector_section_prints_a_ratio(capsys):
     out = capsys.readouterr().out
     match = re.search(r"AERR\s+([0-9.]+) ms\s+SB3 MlpPolicy\s+([0-9.]+) ms\s+ratio ([0-9.]+)", out)
     assert match is not None, out
-    assert "latent 32, lags (1, 2, 4, 8)" in out  # the vector defaults
-    assert re.search(r"sac_input='latent_recall'\s+[0-9.]+ ms\s+ratio [0-9.]+ to SB3, [0-9.]+ to the defaults", out), (
-        out
-    )
+    assert "latent 32, lags (1, 2, 4, 8), sac_input='latent_past'" in out  # the vector defaults
+    assert re.search(r"sac_input='latent'\s+[0-9.]+ ms\s+ratio [0-9.]+ to SB3, [0-9.]+ to the defaults", out), out
 
 
 def test_dispatcher_knows_learn():

@@ -240,7 +240,7 @@ def test_sac_input_latent_past_feeds_the_recall_without_the_observation(tmp_path
 
 def test_critic_input_feeds_the_critic_alone(tmp_path):
     env, kwargs = BitMemoryEnv(), SMALL_VECTOR
-    model = small_vector_model(env, critic_input="latent_recall")
+    model = small_vector_model(env, sac_input="latent", critic_input="latent_recall")
     policy, obs_dim = model.policy, env.observation_space.shape[0]
     critic_dim = 8 + obs_dim + 2 * obs_dim  # mu_t, O_t, the recall of O_{t-1} and O_{t-2}
     assert policy.sac_input == "latent" and model.actor.features_dim == 8  # the actor acts on mu_t alone
@@ -341,7 +341,7 @@ def test_old_vector_files_load_unbounded_as_built(tmp_path):
     assert LEGACY_VECTOR_DEFAULTS["latent_bound"] is None != VECTOR_DEFAULTS["latent_bound"]
     # A format-0 file (pretrained/aerr_sac_Pendulum-P-v0.zip is one): built unbounded, without the heads
     # (later settings), and saved with none of the settings in its policy kwargs ({"use_sde": False} left).
-    built = dict(latent_bound=None, reward_loss_weight=0.0, reward_warmup_steps=0)
+    built = dict(latent_bound=None, reward_loss_weight=0.0, reward_warmup_steps=0, sac_input="latent")
     old = SAC("AERRPolicy", "Pendulum-P-v0", buffer_size=200, device="cpu", policy_kwargs=built, seed=0)
     old.save(tmp_path / "old.zip")
     as_older_format(tmp_path / "old.zip", tmp_path / "format0.zip", 0, SPACE_DEFAULT_KEYS)
@@ -372,3 +372,29 @@ def test_refresh_settings_train_save_and_check_their_values(tmp_path, name):
     for bad in (-1, 1.5, True, "2"):
         with pytest.raises(ValueError, match=name):
             tiny_image_model(**{name: bad})
+
+
+def test_vector_models_read_the_recall_by_default_and_older_files_keep_mu_t(tmp_path):
+    from sb3_aerr.sac.sac import AERR_SAVE_FORMAT
+    from tests.test_predictive_targets import as_older_format
+
+    assert VECTOR_DEFAULTS["sac_input"] == "latent_past" and IMAGE_DEFAULTS["sac_input"] == "latent"
+    env = BitMemoryEnv()
+    model = small_vector_model(env)
+    assert model.policy.sac_input == model.policy.critic_input == "latent_past"
+    assert model.policy_kwargs["sac_input"] == "latent_past" and model.aerr_save_format == AERR_SAVE_FORMAT
+    assert tiny_image_model().policy.sac_input == "latent"
+    # Nothing to recall, or an untrained recall head: SAC reads mu_t.
+    assert small_vector_model(env, obs_lags=()).policy.sac_input == "latent"
+    assert small_vector_model(env, recall_loss_weight=0.0).policy.sac_input == "latent"
+    # A file of AERR save format 5 has no sac_input in its policy_kwargs: it was built reading mu_t.
+    before = small_vector_model(env, sac_input="latent")
+    before.learn(40)
+    before.save(tmp_path / "new.zip")
+    as_older_format(tmp_path / "new.zip", tmp_path / "format5.zip", 5, ("sac_input",))
+    old = SAC.load(tmp_path / "format5.zip", device="cpu")
+    assert old.policy.sac_input == "latent" and old.policy_kwargs["sac_input"] == "latent"
+    assert old.actor.features_dim == 8
+    params = dict(before.policy.named_parameters())
+    for name, value in old.policy.named_parameters():
+        th.testing.assert_close(value, params[name])

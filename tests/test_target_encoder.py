@@ -83,7 +83,8 @@ def test_target_critic_reads_the_target_encoder_and_it_follows_by_polyak():
         policy.target_encoder = after
     assert len(recorder.inputs) == 1
     th.testing.assert_close(recorder.inputs[0], expected)
-    assert not th.allclose(recorder.inputs[0], online_next, atol=1e-3)  # not the online encoder's latent
+    latents = recorder.inputs[0][:, : policy.latent_dim]  # the vector defaults' recall follows mu
+    assert not th.allclose(latents, online_next, atol=1e-3)  # not the online encoder's latent
     # Polyak: target <- (1 - tau) target + tau online
     for p, q_before, q_after in zip(online, before.parameters(), after.parameters(), strict=True):
         th.testing.assert_close(q_after, 0.5 * q_before + 0.5 * p)

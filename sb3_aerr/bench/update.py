@@ -157,13 +157,14 @@ def profile_table(model: SAC, batch_size: int, rows: int = 15) -> str:
 
 def vector_update(repeats: int) -> None:
     """
-    One update of ``SAC("AERRPolicy", env)`` against SB3 ``SAC("MlpPolicy", env)``, both with their defaults, and
-    of AERR with ``sac_input="latent_recall"`` (the actor and critic also read the recalled past observations).
+    One update of ``SAC("AERRPolicy", env)`` against SB3 ``SAC("MlpPolicy", env)``, both with their defaults (AERR's
+    actor and critic read ``mu_t`` and the recalled past observations, ``sac_input="latent_past"``), and of AERR with
+    ``sac_input="latent"`` (``mu_t`` alone, the paper's readout).
     """
     import envs  # noqa: F401  (registers Pendulum-P-v0)
 
     n_fill = 1000
-    aerr, recall = (
+    aerr, latent = (
         filled(
             SAC(
                 "AERRPolicy",
@@ -175,24 +176,25 @@ def vector_update(repeats: int) -> None:
             ),
             n_fill,
         )
-        for policy_kwargs in (None, {"sac_input": "latent_recall"})
+        for policy_kwargs in (None, {"sac_input": "latent"})
     )
     sb3 = filled(SB3SAC("MlpPolicy", "Pendulum-P-v0", learning_starts=n_fill + 1, device="cpu", seed=0), n_fill)
     batch = sb3.batch_size
     steps: dict[str, Callable[[], Any]] = {
         "aerr": functools.partial(aerr.train, 3, batch),
-        "recall": functools.partial(recall.train, 3, batch),
+        "latent": functools.partial(latent.train, 3, batch),
         "sb3": functools.partial(sb3.train, 3, batch),
     }
     t = interleaved(steps, 3 * repeats)
     print(f"\n== vector observations (Pendulum-P-v0), defaults, batch {batch}, 3 gradient steps a call")
     print(
         f"AERR {t['aerr'] / 3 * 1e3:6.2f} ms  SB3 MlpPolicy {t['sb3'] / 3 * 1e3:6.2f} ms  "
-        f"ratio {t['aerr'] / t['sb3']:.2f}  (AERR: latent {aerr.policy.latent_dim}, lags {aerr.policy.lags})"
+        f"ratio {t['aerr'] / t['sb3']:.2f}  (AERR: latent {aerr.policy.latent_dim}, lags {aerr.policy.lags}, "
+        f"sac_input={aerr.policy.sac_input!r})"
     )
     print(
-        f"AERR, sac_input='latent_recall' {t['recall'] / 3 * 1e3:6.2f} ms  ratio {t['recall'] / t['sb3']:.2f} "
-        f"to SB3, {t['recall'] / t['aerr']:.2f} to the defaults"
+        f"AERR, sac_input='latent' {t['latent'] / 3 * 1e3:6.2f} ms  ratio {t['latent'] / t['sb3']:.2f} "
+        f"to SB3, {t['latent'] / t['aerr']:.2f} to the defaults"
     )
 
 

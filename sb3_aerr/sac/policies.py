@@ -90,6 +90,7 @@ IMAGE_DEFAULTS: dict[str, Any] = dict(
     # (19.7 against 24.9), its latent near the bound (norm 30 of 34). So one hop stays the default; this was
     # "both" for part of 2026-12-23, and files record their own (AERR save format 5; before it, "none").
     recall_chain="none",
+    sac_input="latent",  # SAC reads mu_t (the paper)
     reward_loss_weight=0.0,
     predict_loss_weight=0.0,
     reward_warmup_steps=0,
@@ -110,6 +111,7 @@ PRE_FORMAT2_DEFAULTS: dict[str, Any] = {"reward_loss_weight": 0.0, "predict_loss
 PRE_FORMAT3_DEFAULTS: dict[str, Any] = {"reward_warmup_steps": 0}
 PRE_FORMAT4_DEFAULTS: dict[str, Any] = {"posterior_norm": "none"}
 PRE_FORMAT5_DEFAULTS: dict[str, Any] = {"recall_chain": "none"}
+PRE_FORMAT6_DEFAULTS: dict[str, Any] = {"sac_input": "latent"}
 VECTOR_DEFAULTS: dict[str, Any] = dict(
     latent_dim=32,
     lags=(1, 2, 4, 8),
@@ -132,6 +134,16 @@ VECTOR_DEFAULTS: dict[str, Any] = dict(
     latent_bound=10.0,
     posterior_norm="none",
     recall_chain="none",  # vector parts recall through their own head, not the lag heads
+    # Measured on pomdp-baselines' tasks (docs/results/pomdp, section 23, under rule_latent_past.md, written
+    # before its runs): the actor and critic read mu_t beside the decoder's recall of O_{t-1}, O_{t-2}, O_{t-4},
+    # O_{t-8} from mu_t (detached; not O_t). HalfCheetahBullet-P, five seeds, mean return over 30-40k: 378.9
+    # against 232.4 with mu_t alone (paired +146.5, 95% bootstrap 61.7 to 253.0), level with the 4-frame stack's
+    # 411.5. Within the rule's margin (the defaults' mean less one standard deviation of their seeds) on
+    # Pendulum-P (five seeds at 20k: -127.4 against -135.6), Pendulum-V (eight seeds at 30k: -214.0 against
+    # -201.0), LunarLander-P (three seeds over 30-60k: -91.1 against -56.0) and LunarLander-V (82.9 against
+    # 110.7), below the old means on the last three. An update costs about 1.02x one with mu_t alone.
+    # Until 2026-12-24 "latent" (mu_t alone, the paper); files saved before AERR save format 6 load with it.
+    sac_input="latent_past",
     # Measured on Pendulum-V (docs/results/pomdp, sections 5 and 7): a reward head p(R_t | Z_t, A_t) asks
     # the latent for the unobserved angle. At 20k steps (3 seeds each) it lifted the score from 0.46 to
     # 0.58 at weight 1, to 0.82 at 10 and to 0.93 at 30 (10 and 30 are level within the evaluations'
@@ -309,7 +321,8 @@ class AERRPolicy(SACPolicy):
         ``"latent_recall"`` (``"latent_obs"`` and the decoder's recall of the past observations ``O_{t-k}``,
         ``k`` in ``obs_lags``, from ``mu_t``, detached: a stack of the recent observations read out of the
         memory; vector parts, needs ``obs_lags``) or ``"latent_past"`` (``mu_t`` beside that recall, without
-        ``O_t``)
+        ``O_t``). ``None``: by space (:func:`space_defaults`): ``"latent_past"`` for vector observations,
+        ``"latent"`` for images and wherever ``obs_lags`` is empty
     :param critic_input: What the critic (and its target) is fed, one of the ``sac_input`` values; ``None``: the
         same as ``sac_input``. An asymmetric actor-critic: the critic's input exists only in training, so it may read
         more than the actor acts on (e.g. ``sac_input="latent", critic_input="latent_recall"``)
@@ -438,7 +451,7 @@ class AERRPolicy(SACPolicy):
         latent_bound: float | str | None = "auto",
         conv_dtype: str = "float32",
         latent_norm: str = "none",
-        sac_input: str = "latent",
+        sac_input: str | None = None,
         critic_input: str | None = None,
         linear_skip: bool = False,
         obs_lags: Sequence[int] | str | None = None,
@@ -505,8 +518,11 @@ class AERRPolicy(SACPolicy):
             raise ValueError(f"aerr_learning_rate must be a positive number or None, got {aerr_learning_rate!r}")
         if not isinstance(linear_skip, bool):
             raise ValueError(f"linear_skip must be True or False, got {linear_skip!r}")
+        if sac_input is None:
+            # The recall needs past observations and a trained recall head.
+            sac_input = defaults["sac_input"] if obs_lags and recall_loss_weight > 0 else "latent"
         if sac_input not in SAC_INPUTS:
-            raise ValueError(f"sac_input must be one of {SAC_INPUTS}, got {sac_input!r}")
+            raise ValueError(f"sac_input must be one of {SAC_INPUTS} or None, got {sac_input!r}")
         self.sac_input = sac_input
         if critic_input is not None and critic_input not in SAC_INPUTS:
             raise ValueError(f"critic_input must be one of {SAC_INPUTS} or None, got {critic_input!r}")

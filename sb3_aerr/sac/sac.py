@@ -27,6 +27,7 @@ from sb3_aerr.sac.policies import (
     PRE_FORMAT3_DEFAULTS,
     PRE_FORMAT4_DEFAULTS,
     PRE_FORMAT5_DEFAULTS,
+    PRE_FORMAT6_DEFAULTS,
     AERRPolicy,
     resolve_lags,
     space_defaults,
@@ -53,15 +54,17 @@ SPACE_DEFAULT_KEYS: tuple[str, ...] = (
     "reward_warmup_steps",
     "posterior_norm",
     "recall_chain",
+    "sac_input",
 )
-# 5: the policy_kwargs hold every space default, recall_chain included;
+# 6: the policy_kwargs hold every space default, sac_input included;
+# 5: all but sac_input, which was "latent" (policies.PRE_FORMAT6_DEFAULTS);
 # 4: all but recall_chain, which was "none" (policies.PRE_FORMAT5_DEFAULTS);
 # 3: all but posterior_norm, which was "none" (policies.PRE_FORMAT4_DEFAULTS);
 # 2: all but the warm-up, which was 0 (policies.PRE_FORMAT3_DEFAULTS);
 # 1: all but those two, which were 0 (policies.PRE_FORMAT2_DEFAULTS);
 # 0: before, when an image model's missing settings meant the defaults of then
 # (policies.LEGACY_IMAGE_DEFAULTS).
-AERR_SAVE_FORMAT = 5
+AERR_SAVE_FORMAT = 6
 
 
 def reduced_by_max(name: str) -> bool:
@@ -152,8 +155,13 @@ class SAC(SB3SAC):
                 defaults.update(PRE_FORMAT4_DEFAULTS)
             if save_format < 5:
                 defaults.update(PRE_FORMAT5_DEFAULTS)
+            if save_format < 6:
+                defaults.update(PRE_FORMAT6_DEFAULTS)
             if self.policy_kwargs.get("obs_lags", defaults["obs_lags"]) in ((), []):
                 defaults["recall_chain"] = "none"  # no past frames to chain
+                defaults["sac_input"] = "latent"  # nor to recall
+            if self.policy_kwargs.get("recall_loss_weight", 1.0) == 0:
+                defaults["sac_input"] = "latent"  # an untrained recall head
             trunk_layers = (self.policy_kwargs.get("features_extractor_kwargs") or {}).get("conv_layers")
             if trunk_layers is not None:  # the extractor's layers are the policy's (AERRPolicy, conv_layers)
                 defaults["conv_layers"] = trunk_layers
