@@ -141,7 +141,7 @@ VECTOR_DEFAULTS: dict[str, Any] = dict(
     # 411.5. Within the rule's margin (the defaults' mean less one standard deviation of their seeds) on
     # Pendulum-P (five seeds at 20k: -127.4 against -135.6), Pendulum-V (eight seeds at 30k: -214.0 against
     # -201.0), LunarLander-P (three seeds over 30-60k: -91.1 against -56.0) and LunarLander-V (82.9 against
-    # 110.7), below the old means on the last three. An update costs about 1.02x one with mu_t alone.
+    # 110.7), below the old means on the last three. An update costs 1.02-1.05x one with mu_t alone.
     # Until 2026-12-24 "latent" (mu_t alone, the paper); files saved before AERR save format 6 load with it.
     sac_input="latent_past",
     # Measured on Pendulum-V (docs/results/pomdp, sections 5 and 7): a reward head p(R_t | Z_t, A_t) asks
