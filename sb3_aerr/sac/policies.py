@@ -322,7 +322,8 @@ class AERRPolicy(SACPolicy):
         ``k`` in ``obs_lags``, from ``mu_t``, detached: a stack of the recent observations read out of the
         memory; vector parts, needs ``obs_lags``) or ``"latent_past"`` (``mu_t`` beside that recall, without
         ``O_t``). ``None``: by space (:func:`space_defaults`): ``"latent_past"`` for vector observations,
-        ``"latent"`` for images and wherever ``obs_lags`` is empty
+        ``"latent"`` for images and wherever ``obs_lags`` is empty or ``recall_loss_weight`` is 0 (nothing
+        trained to recall)
     :param critic_input: What the critic (and its target) is fed, one of the ``sac_input`` values; ``None``: the
         same as ``sac_input``. An asymmetric actor-critic: the critic's input exists only in training, so it may read
         more than the actor acts on (e.g. ``sac_input="latent", critic_input="latent_recall"``)
