@@ -298,6 +298,22 @@ def _read(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
+def test_evals_csv_writes_counts_as_integers_and_survives_a_failed_write(tmp_path: Path) -> None:
+    path = tmp_path / "evals.csv"
+    fields = ["target", "mean_return", "note"]
+    bench.write_rows(path, [{"target": 2500.0, "mean_return": -120.5}], fields)
+    assert _read(path) == [{"target": "2500", "mean_return": "-120.5", "note": ""}]
+
+    def failing_rows():
+        yield {"target": 5000.0, "mean_return": -110.0}
+        raise RuntimeError("interrupted")
+
+    with pytest.raises(RuntimeError, match="interrupted"):
+        bench.write_rows(path, failing_rows(), fields)
+    assert _read(path) == [{"target": "2500", "mean_return": "-120.5", "note": ""}]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["evals.csv"]  # no temporary file left
+
+
 def test_logged_scalars_reduce_a_max_by_max() -> None:
     scalars = bench.LoggerScalars()
     scalars.values["aerr/latent_norm"] = [1.0, 3.0]

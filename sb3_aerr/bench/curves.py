@@ -75,7 +75,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_aerr import zoo
-from sb3_aerr.bench.runs import check_params, save_checkpoint
+from sb3_aerr.bench.runs import check_params, save_checkpoint, write_csv
 from sb3_aerr.common.buffers import AERRReplayBuffer
 from sb3_aerr.common.callbacks import DockingStatsCallback, episode_time_to_dock
 
@@ -167,13 +167,8 @@ def _read_rows(path: Path) -> list[dict[str, Any]]:
 
 
 def _write_rows(path: Path, rows: list[dict[str, Any]], fields: Sequence[str] = tuple(FIELDS)) -> None:
-    """Write ``rows`` as CSV through a temporary file, so that an interrupted write keeps the old file."""
-    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp")  # one per process: seeds share a folder
-    with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fields)
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, path)
+    """Write ``rows`` as CSV, keeping the old file if interrupted (:func:`~sb3_aerr.bench.runs.write_csv`)."""
+    write_csv(path, rows, fields)
 
 
 def run_name(method: str, tag: str | None = None) -> str:

@@ -58,12 +58,11 @@ import copy
 import csv
 import math
 import multiprocessing
-import os
 import re
 import time
 import traceback
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -82,7 +81,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecFrameStack
 
 from envs.pomdp import POMDP_TASKS, base_env_id, import_base_dependency, register_pomdp_envs
 from sb3_aerr import SAC as AERRSAC
-from sb3_aerr.bench.runs import check_params, save_checkpoint
+from sb3_aerr.bench.runs import check_params, save_checkpoint, write_csv
 from sb3_aerr.sac.sac import reduced_by_max
 
 #: Method name -> label in tables and figures.
@@ -382,23 +381,22 @@ def read_rows(path: Path) -> list[dict[str, float]]:
 INTEGER_FIELDS = ("target", "num_timesteps", "episodes", "episode", "env_seed", "length")
 
 
-def write_rows(path: Path, rows: Sequence[dict[str, Any]], fields: Sequence[str]) -> None:
+def write_rows(path: Path, rows: Iterable[dict[str, Any]], fields: Sequence[str]) -> None:
     """
-    Write ``rows`` as CSV through a temporary file, so that an interrupted write keeps the old
-    file (counts, read back as floats, are written as integers).
+    Write ``rows`` as CSV, keeping the old file if interrupted (:func:`~sb3_aerr.bench.runs.write_csv`);
+    counts, read back as floats, are written as integers.
     """
-    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp")  # one per process: seeds share a folder
-    with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, list(fields), restval="")
-        writer.writeheader()
-        for row in rows:
-            writer.writerow(
-                {
-                    k: int(v) if k in INTEGER_FIELDS and isinstance(v, float) and v.is_integer() else v
-                    for k, v in row.items()
-                }
-            )
-    os.replace(tmp, path)
+    write_csv(
+        path,
+        (
+            {
+                k: int(v) if k in INTEGER_FIELDS and isinstance(v, float) and v.is_integer() else v
+                for k, v in row.items()
+            }
+            for row in rows
+        ),
+        fields,
+    )
 
 
 def _fields(rows: Sequence[dict[str, Any]]) -> list[str]:

@@ -1,8 +1,10 @@
-"""Bookkeeping shared by the resumable benchmarks (``bench.curves``, ``bench.pomdp``): parameters, checkpoints."""
+"""Bookkeeping shared by the resumable benchmarks (``bench.curves``, ``bench.pomdp``): parameters, checkpoints, CSVs."""
 
 import ast
 import contextlib
+import csv
 import os
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -55,3 +57,20 @@ def save_checkpoint(model: BaseAlgorithm, directory: Path) -> None:
     if isinstance(model, OffPolicyAlgorithm):
         model.save_replay_buffer(directory / "replay_buffer.tmp.pkl")
         os.replace(directory / "replay_buffer.tmp.pkl", directory / "replay_buffer.pkl")
+
+
+def write_csv(path: Path, rows: Iterable[dict[str, Any]], fields: Sequence[str]) -> None:
+    """
+    Write ``rows`` as CSV with the columns ``fields`` (missing values empty) through a temporary file
+    of this process, then moved in place: an interrupted write keeps the old file, and runs that share a
+    folder (seeds of one method) never write the same temporary file.
+    """
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp")
+    try:
+        with tmp.open("w", newline="") as f:
+            writer = csv.DictWriter(f, list(fields), restval="")
+            writer.writeheader()
+            writer.writerows(rows)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
