@@ -185,6 +185,26 @@ def space_defaults(
     return dict(LEGACY_VECTOR_DEFAULTS if legacy else VECTOR_DEFAULTS)
 
 
+def without_recall(defaults: dict[str, Any], obs_lags: Any, recall_loss_weight: float) -> dict[str, Any]:
+    """
+    ``defaults`` with the two settings that need a trained recall of past observations set to what works
+    without one: ``recall_chain="none"`` where ``obs_lags`` is empty (no past frames to chain), and
+    ``sac_input="latent"`` (``mu_t`` alone) there or where ``recall_loss_weight`` is 0 (an untrained recall
+    head). AERRPolicy applies it to its defaults, SAC to the defaults it writes into ``policy_kwargs``.
+
+    :param defaults: space defaults (:func:`space_defaults`), not changed
+    :param obs_lags: the lags of the recalled observations (a sequence, or ``"lags"``)
+    :param recall_loss_weight: the weight of the recall terms
+    """
+    defaults = dict(defaults)
+    if not obs_lags:
+        defaults["recall_chain"] = "none"
+        defaults["sac_input"] = "latent"
+    if recall_loss_weight == 0:
+        defaults["sac_input"] = "latent"
+    return defaults
+
+
 def resolve_lags(
     observation_space: spaces.Space,
     latent_dim: int | None,
@@ -493,8 +513,8 @@ class AERRPolicy(SACPolicy):
             latent_bound = defaults["latent_bound"]
         assert latent_bound is None or isinstance(latent_bound, (int, float)), latent_bound
         posterior_norm = defaults["posterior_norm"] if posterior_norm is None else posterior_norm  # AERRModel checks it
-        if recall_chain is None:  # AERRModel checks what is given
-            recall_chain = defaults["recall_chain"] if obs_lags else "none"  # no past frames to chain
+        defaults = without_recall(defaults, obs_lags, recall_loss_weight)
+        recall_chain = defaults["recall_chain"] if recall_chain is None else recall_chain  # AERRModel checks it
         lags, priors = validate_aerr_config(latent_dim, lags, priors)
         if share_features_extractor:
             raise ValueError("AERRPolicy: share_features_extractor does not apply, actor and critic read the latent")
@@ -519,9 +539,7 @@ class AERRPolicy(SACPolicy):
             raise ValueError(f"aerr_learning_rate must be a positive number or None, got {aerr_learning_rate!r}")
         if not isinstance(linear_skip, bool):
             raise ValueError(f"linear_skip must be True or False, got {linear_skip!r}")
-        if sac_input is None:
-            # The recall needs past observations and a trained recall head.
-            sac_input = defaults["sac_input"] if obs_lags and recall_loss_weight > 0 else "latent"
+        sac_input = defaults["sac_input"] if sac_input is None else sac_input
         if sac_input not in SAC_INPUTS:
             raise ValueError(f"sac_input must be one of {SAC_INPUTS} or None, got {sac_input!r}")
         self.sac_input = sac_input

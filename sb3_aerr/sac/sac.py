@@ -1,5 +1,6 @@
 """SAC with an AERR memory: the agent acts on, and learns from, a latent that needs no BPTT."""
 
+import inspect
 import warnings
 from collections import defaultdict
 from typing import Any, ClassVar, TypeVar
@@ -31,9 +32,16 @@ from sb3_aerr.sac.policies import (
     AERRPolicy,
     resolve_lags,
     space_defaults,
+    without_recall,
 )
 
 SelfSAC = TypeVar("SelfSAC", bound="SAC")
+
+
+def _init_default(cls: type, name: str) -> Any:
+    """The default of ``cls(..., name=...)`` (the policy's own, so that a subclass's default counts)."""
+    return inspect.signature(cls).parameters[name].default
+
 
 # Settings of AERRPolicy whose defaults depend on the observation space (and changed over time):
 # a model writes their resolved values into its policy_kwargs, so that a saved file rebuilds the
@@ -157,11 +165,11 @@ class SAC(SB3SAC):
                 defaults.update(PRE_FORMAT5_DEFAULTS)
             if save_format < 6:
                 defaults.update(PRE_FORMAT6_DEFAULTS)
-            if self.policy_kwargs.get("obs_lags", defaults["obs_lags"]) in ((), []):
-                defaults["recall_chain"] = "none"  # no past frames to chain
-                defaults["sac_input"] = "latent"  # nor to recall
-            if self.policy_kwargs.get("recall_loss_weight", 1.0) == 0:
-                defaults["sac_input"] = "latent"  # an untrained recall head
+            defaults = without_recall(
+                defaults,
+                self.policy_kwargs.get("obs_lags", defaults["obs_lags"]),
+                self.policy_kwargs.get("recall_loss_weight", _init_default(self.policy_class, "recall_loss_weight")),
+            )
             trunk_layers = (self.policy_kwargs.get("features_extractor_kwargs") or {}).get("conv_layers")
             if trunk_layers is not None:  # the extractor's layers are the policy's (AERRPolicy, conv_layers)
                 defaults["conv_layers"] = trunk_layers
