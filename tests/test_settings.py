@@ -398,3 +398,25 @@ def test_vector_models_read_the_recall_by_default_and_older_files_keep_mu_t(tmp_
     params = dict(before.policy.named_parameters())
     for name, value in old.policy.named_parameters():
         th.testing.assert_close(value, params[name])
+
+
+class _NoRecallByDefault(AERRPolicy):
+    """A user's subclass that changes one default and passes the rest on through ``**kwargs``."""
+
+    def __init__(self, *args: Any, recall_loss_weight: float = 0.0, **kwargs: Any) -> None:
+        super().__init__(*args, recall_loss_weight=recall_loss_weight, **kwargs)
+
+
+class _PassThrough(AERRPolicy):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+
+
+def test_a_subclass_default_decides_what_sac_reads():
+    env, kwargs = BitMemoryEnv(), {**SMALL_VECTOR, "net_arch": [8]}
+    # Its own recall_loss_weight=0 leaves the recall head untrained: SAC reads mu_t (policy and saved kwargs).
+    model = SAC(_NoRecallByDefault, env, policy_kwargs=kwargs, seed=0, device="cpu")
+    assert model.policy.sac_input == "latent" and model.policy_kwargs["sac_input"] == "latent"
+    # A subclass with **kwargs only reads AERRPolicy's default.
+    model = SAC(_PassThrough, env, policy_kwargs=kwargs, seed=0, device="cpu")
+    assert model.policy.sac_input == "latent_past" and model.policy_kwargs["sac_input"] == "latent_past"

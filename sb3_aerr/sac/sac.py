@@ -39,8 +39,15 @@ SelfSAC = TypeVar("SelfSAC", bound="SAC")
 
 
 def _init_default(cls: type, name: str) -> Any:
-    """The default of ``cls(..., name=...)`` (the policy's own, so that a subclass's default counts)."""
-    return inspect.signature(cls).parameters[name].default
+    """
+    The default of ``cls(..., name=...)``: from the first ``__init__`` along the MRO that names it, so that a
+    subclass's own default counts and one that passes ``**kwargs`` on reads its parent's.
+    """
+    for klass in cls.__mro__:
+        parameters = inspect.signature(klass.__init__).parameters  # type: ignore[misc]
+        if name in parameters:
+            return parameters[name].default
+    raise KeyError(f"{cls.__name__}.__init__ has no parameter {name!r}")
 
 
 # Settings of AERRPolicy whose defaults depend on the observation space (and changed over time):
