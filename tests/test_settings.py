@@ -386,6 +386,7 @@ def test_vector_models_read_the_recall_by_default_and_older_files_keep_mu_t(tmp_
     assert tiny_image_model().policy.sac_input == "latent"
     # Nothing to recall, or an untrained recall head: SAC reads mu_t.
     assert small_vector_model(env, obs_lags=()).policy.sac_input == "latent"
+    assert small_vector_model(env, obs_lags=None).policy_kwargs["sac_input"] == "latent_past"  # None: the default lags
     assert small_vector_model(env, recall_loss_weight=0.0).policy.sac_input == "latent"
     # A file of AERR save format 5 has no sac_input in its policy_kwargs: it was built reading mu_t.
     before = small_vector_model(env, sac_input="latent")

@@ -172,9 +172,10 @@ class SAC(SB3SAC):
                 defaults.update(PRE_FORMAT5_DEFAULTS)
             if save_format < 6:
                 defaults.update(PRE_FORMAT6_DEFAULTS)
+            obs_lags = self.policy_kwargs.get("obs_lags")  # None takes the space's default, as AERRPolicy does
             defaults = without_recall(
                 defaults,
-                self.policy_kwargs.get("obs_lags", defaults["obs_lags"]),
+                defaults["obs_lags"] if obs_lags is None else obs_lags,
                 self.policy_kwargs.get("recall_loss_weight", _init_default(self.policy_class, "recall_loss_weight")),
             )
             trunk_layers = (self.policy_kwargs.get("features_extractor_kwargs") or {}).get("conv_layers")
