@@ -109,6 +109,31 @@ def test_replay_buffer_round_trip_keeps_latents(tmp_path):
     assert model.replay_buffer.n_adds == 120
 
 
+def test_a_checkpoint_continues_training_exactly(tmp_path):
+    """Model and replay buffer saved and loaded train on as the original would: the networks, all four
+    optimizers (the AERR one included) and the stored latents come back, so the same batches give the
+    same parameters (a resume only starts new episodes and new random draws)."""
+    model = tiny_model(BitMemoryEnv(episode_length=10), learning_starts=30)
+    model.learn(150)
+    model.save(tmp_path / "aerr")
+    model.save_replay_buffer(tmp_path / "buffer")
+    loaded = SAC.load(tmp_path / "aerr", env=BitMemoryEnv(episode_length=10), device="cpu")
+    loaded.load_replay_buffer(tmp_path / "buffer")
+    np.testing.assert_array_equal(loaded.replay_buffer.latents, model.replay_buffer.latents)
+    params = []
+    for m in (model, loaded):
+        m._setup_learn(10, reset_num_timesteps=False)  # as learn() would: the loaded model resets its envs
+        th.manual_seed(7)
+        np.random.seed(7)
+        m.train(gradient_steps=5, batch_size=16)
+        params.append(m.policy.state_dict())
+    assert params[0].keys() == params[1].keys()
+    for key in params[0]:
+        th.testing.assert_close(params[0][key], params[1][key], rtol=0, atol=0, msg=key)
+    th.testing.assert_close(model.log_ent_coef, loaded.log_ent_coef, rtol=0, atol=0)
+    np.testing.assert_array_equal(loaded.replay_buffer.latents, model.replay_buffer.latents)  # refreshed alike
+
+
 def test_memory_state_is_carried_by_evaluate_policy():
     env = make_vec_env(lambda: BitMemoryEnv(episode_length=10), n_envs=2, seed=0)
     model = tiny_model(env)
