@@ -421,3 +421,25 @@ def test_a_subclass_default_decides_what_sac_reads():
     # A subclass with **kwargs only reads AERRPolicy's default.
     model = SAC(_PassThrough, env, policy_kwargs=kwargs, seed=0, device="cpu")
     assert model.policy.sac_input == "latent_past" and model.policy_kwargs["sac_input"] == "latent_past"
+
+
+def test_explicit_none_takes_the_default_and_is_saved_as_the_value_used(tmp_path):
+    from sb3_aerr.sac.sac import SPACE_DEFAULT_KEYS
+
+    env = BitMemoryEnv()
+    omitted = small_vector_model(env)
+    # None means "the space's default" in AERRPolicy (latent_bound: "auto"; its None is unbounded).
+    nones = {key: "auto" if key == "latent_bound" else None for key in SPACE_DEFAULT_KEYS if key not in SMALL_VECTOR}
+    explicit = small_vector_model(env, **nones)
+    for key in SPACE_DEFAULT_KEYS:
+        assert explicit.policy_kwargs[key] == omitted.policy_kwargs[key], key
+        assert explicit.policy_kwargs[key] is not None or key == "conv_layers", key  # vectors have no image layers
+    # The buffer draws the past observations as the policy recalls them (recall_chain=None is "none" here).
+    assert explicit.policy_kwargs["recall_chain"] == "none"
+    assert explicit.replay_buffer.recall_draw == omitted.replay_buffer.recall_draw == "lags"
+    assert explicit.policy.sac_input == omitted.policy.sac_input == "latent_past"
+    explicit.save(tmp_path / "explicit.zip")
+    loaded = SAC.load(tmp_path / "explicit.zip", device="cpu")
+    assert loaded.policy_kwargs["sac_input"] == "latent_past" and loaded.policy_kwargs["latent_bound"] == 10.0
+    # latent_bound=None stays: unbounded.
+    assert small_vector_model(env, latent_bound=None).policy.aerr.latent_bound is None

@@ -50,6 +50,14 @@ def _init_default(cls: type, name: str) -> Any:
     raise KeyError(f"{cls.__name__}.__init__ has no parameter {name!r}")
 
 
+def _takes_default(key: str, value: Any) -> bool:
+    """Whether AERRPolicy reads ``value`` of setting ``key`` as "the default": None, except for
+    ``latent_bound`` (None: unbounded), whose default is ``"auto"``."""
+    if key == "latent_bound":
+        return isinstance(value, str) and value == "auto"
+    return value is None
+
+
 # Settings of AERRPolicy whose defaults depend on the observation space (and changed over time):
 # a model writes their resolved values into its policy_kwargs, so that a saved file rebuilds the
 # same networks whatever the defaults of a later version.
@@ -172,18 +180,20 @@ class SAC(SB3SAC):
                 defaults.update(PRE_FORMAT5_DEFAULTS)
             if save_format < 6:
                 defaults.update(PRE_FORMAT6_DEFAULTS)
-            obs_lags = self.policy_kwargs.get("obs_lags")  # None takes the space's default, as AERRPolicy does
+            # The settings given: None (and latent_bound="auto") takes the space's default, as in AERRPolicy,
+            # so the file records the value used, not None, which a later version would resolve anew.
+            given = {key: value for key, value in self.policy_kwargs.items() if not _takes_default(key, value)}
             defaults = without_recall(
                 defaults,
-                defaults["obs_lags"] if obs_lags is None else obs_lags,
-                self.policy_kwargs.get("recall_loss_weight", _init_default(self.policy_class, "recall_loss_weight")),
+                given.get("obs_lags", defaults["obs_lags"]),
+                given.get("recall_loss_weight", _init_default(self.policy_class, "recall_loss_weight")),
             )
             trunk_layers = (self.policy_kwargs.get("features_extractor_kwargs") or {}).get("conv_layers")
             if trunk_layers is not None:  # the extractor's layers are the policy's (AERRPolicy, conv_layers)
                 defaults["conv_layers"] = trunk_layers
             self.policy_kwargs = {
-                **{key: defaults[key] for key in SPACE_DEFAULT_KEYS if key not in self.policy_kwargs},
                 **self.policy_kwargs,
+                **{key: defaults[key] for key in SPACE_DEFAULT_KEYS if key not in given},
             }
             self.aerr_save_format = AERR_SAVE_FORMAT
             kwargs = self.policy_kwargs
