@@ -314,6 +314,33 @@ def test_evals_csv_writes_counts_as_integers_and_survives_a_failed_write(tmp_pat
     assert sorted(p.name for p in tmp_path.iterdir()) == ["evals.csv"]  # no temporary file left
 
 
+def test_a_checkpoint_resumes_only_with_its_own_buffer(tmp_path: Path) -> None:
+    from stable_baselines3 import SAC as SB3SAC
+
+    from sb3_aerr.bench.runs import load_checkpoint, save_checkpoint
+
+    def env():
+        return bench.make_env(bench.RunSpec("Pendulum-P-v0", "sac_masked", 0, 100, 100, 1, tmp_path), seed=0)
+
+    model = SB3SAC("MlpPolicy", env(), buffer_size=80, learning_starts=10, policy_kwargs=dict(net_arch=[8]), seed=0)
+    model.learn(60)
+    save_checkpoint(model, tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.zip", "replay_buffer.pkl"]
+    loaded = load_checkpoint(SB3SAC, tmp_path, env(), "cpu")
+    assert loaded.num_timesteps == 60 and loaded.replay_buffer.pos == 60
+    model.learn(40, reset_num_timesteps=False)  # 100 steps: the 80-row buffer wrapped
+    save_checkpoint(model, tmp_path)
+    assert load_checkpoint(SB3SAC, tmp_path, env(), "cpu").replay_buffer.full
+    # A kill between the two moves: the model of a later evaluation beside the buffer of this one.
+    model.learn(30, reset_num_timesteps=False)
+    model.save(tmp_path / "model.zip")
+    with pytest.raises(ValueError, match="different checkpoints"):
+        load_checkpoint(SB3SAC, tmp_path, env(), "cpu")
+    (tmp_path / "replay_buffer.pkl").unlink()
+    with pytest.raises(ValueError, match="no replay_buffer.pkl"):
+        load_checkpoint(SB3SAC, tmp_path, env(), "cpu")
+
+
 def test_logged_scalars_reduce_a_max_by_max() -> None:
     scalars = bench.LoggerScalars()
     scalars.values["aerr/latent_norm"] = [1.0, 3.0]

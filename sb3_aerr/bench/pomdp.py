@@ -32,7 +32,8 @@ the chunk's ``target`` budget, ``num_timesteps``, ``mean_return``, ``std_return`
 (training and evaluation so far), ``train_s`` and ``steps_per_s`` (env steps per second of the
 chunk's training, gradient steps included) and, for AERR-SAC, the chunk's mean of each ``aerr/*``
 scalar of its logger (``aerr/staleness``, ``aerr/latent_norm``, the loss terms...). A run started
-again continues from its checkpoint (rows past it are dropped); its envs start new episodes.
+again continues from its checkpoint (rows past it are dropped); its envs start new episodes. A model
+whose replay buffer is missing or from another checkpoint is refused, naming the folder.
 
 The returns of uniformly random actions (20 episodes, env seeds from 2000000) are cached in
 ``OUT/TASK/random.csv``. ``OUT/summary.md`` gets the normalised scores ``(R - R_random) /
@@ -81,7 +82,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecFrameStack
 
 from envs.pomdp import POMDP_TASKS, base_env_id, import_base_dependency, register_pomdp_envs
 from sb3_aerr import SAC as AERRSAC
-from sb3_aerr.bench.runs import check_params, save_checkpoint, write_csv
+from sb3_aerr.bench.runs import check_params, load_checkpoint, save_checkpoint, write_csv
 from sb3_aerr.sac.sac import reduced_by_max
 
 #: Method name -> label in tables and figures.
@@ -426,10 +427,7 @@ def run_one(spec: RunSpec) -> str:
     checkpoint = directory / "model.zip"
     prefix = f"{spec.task if spec.method != ORACLE else spec.env_id} {spec.name} seed {spec.seed}"
     if checkpoint.is_file():
-        model = cls.load(checkpoint, env=env, device=spec.device)
-        buffer = directory / "replay_buffer.pkl"
-        if isinstance(model, OffPolicyAlgorithm) and buffer.is_file():
-            model.load_replay_buffer(buffer)
+        model = load_checkpoint(cls, directory, env, spec.device)
         print(f"{prefix}: resumed at {model.num_timesteps} steps", flush=True)
     else:
         model = build_model(spec, env)

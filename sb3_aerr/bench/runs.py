@@ -10,6 +10,7 @@ from typing import Any
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.vec_env import VecEnv
 
 
 def canonical(value: Any) -> Any:
@@ -49,14 +50,50 @@ def check_params(directory: Path, params: dict[str, Any], record: bool = True) -
 
 def save_checkpoint(model: BaseAlgorithm, directory: Path) -> None:
     """
-    Checkpoint ``model.zip`` (and, off-policy, ``replay_buffer.pkl``) in ``directory``, each written
-    whole to a temporary file and then moved in place, so that a run killed mid-save keeps its last one.
+    Checkpoint ``model.zip`` (and, off-policy, ``replay_buffer.pkl``) in ``directory``: both are written
+    whole to temporary files first and then moved in place one after the other, so that a run killed
+    mid-save keeps its last pair (:func:`load_checkpoint` refuses the rare pair a kill splits between the moves).
     """
     model.save(directory / "model.tmp.zip")
-    os.replace(directory / "model.tmp.zip", directory / "model.zip")
     if isinstance(model, OffPolicyAlgorithm):
         model.save_replay_buffer(directory / "replay_buffer.tmp.pkl")
+        os.replace(directory / "model.tmp.zip", directory / "model.zip")
         os.replace(directory / "replay_buffer.tmp.pkl", directory / "replay_buffer.pkl")
+    else:
+        os.replace(directory / "model.tmp.zip", directory / "model.zip")
+
+
+def load_checkpoint(cls: type[BaseAlgorithm], directory: Path, env: VecEnv, device: str) -> BaseAlgorithm:
+    """
+    The model of :func:`save_checkpoint` in ``directory`` and, off-policy, its replay buffer, which must
+    hold one row per env step the model has taken (a run trained with ``learn`` stores every step).
+
+    :param cls: the algorithm
+    :param directory: the run's folder, with ``model.zip``
+    :param env: the env to train on
+    :param device: torch device
+    :raises ValueError: the buffer is missing or from another checkpoint than the model
+    """
+    model = cls.load(directory / "model.zip", env=env, device=device)
+    if isinstance(model, OffPolicyAlgorithm):
+        path = directory / "replay_buffer.pkl"
+        if not path.is_file():
+            raise ValueError(
+                f"{directory} has model.zip but no replay_buffer.pkl: resuming would train on an empty buffer; "
+                "remove the folder to start the run again"
+            )
+        model.load_replay_buffer(path)
+        buffer = model.replay_buffer
+        assert buffer is not None
+        rows = model.num_timesteps // model.n_envs
+        if buffer.pos != rows % buffer.buffer_size or buffer.full != (rows >= buffer.buffer_size):
+            stored = buffer.buffer_size if buffer.full else buffer.pos
+            raise ValueError(
+                f"{directory}: replay_buffer.pkl holds {stored} rows (position {buffer.pos}), model.zip has taken "
+                f"{model.num_timesteps} steps: they are from different checkpoints (a run killed while it saved); "
+                "remove the folder to start the run again"
+            )
+    return model
 
 
 def write_csv(path: Path, rows: Iterable[dict[str, Any]], fields: Sequence[str]) -> None:
