@@ -341,6 +341,28 @@ def test_a_checkpoint_resumes_only_with_its_own_buffer(tmp_path: Path) -> None:
         load_checkpoint(SB3SAC, tmp_path, env(), "cpu")
 
 
+def test_seeds_built_with_different_settings_are_flagged(tmp_path: Path) -> None:
+    folder = tmp_path / "Pendulum-P-v0"
+    for seed, sac_input in ((0, "latent"), (1, "latent_past"), (2, "latent_past"), (3, None)):
+        directory = folder / "aerr_sac" / f"seed{seed}"
+        directory.mkdir(parents=True)
+        if sac_input is not None:  # seed 3: a run from before settings.txt
+            model = bench.build_model(
+                bench.RunSpec("Pendulum-P-v0", "aerr_sac", seed, 100, 100, 1, tmp_path, params=_tiny(sac_input)),
+                bench.make_env(bench.RunSpec("Pendulum-P-v0", "aerr_sac", seed, 100, 100, 1, tmp_path), seed=seed),
+            )
+            (directory / bench.SETTINGS_FILE).write_text(bench.settings_text(model) + "\n")
+    warning = bench.settings_warning(folder, "aerr_sac")
+    assert warning is not None and "seeds 0 against seeds 1, 2" in warning
+    (folder / "aerr_sac" / "seed0" / bench.SETTINGS_FILE).unlink()
+    assert bench.settings_warning(folder, "aerr_sac") is None
+    assert bench.settings_warning(folder, "sac_masked") is None  # no runs
+
+
+def _tiny(sac_input: str) -> dict:
+    return {"policy_kwargs": {"latent_dim": 4, "lags": (1, 2), "net_arch": [8], "sac_input": sac_input}}
+
+
 def test_logged_scalars_reduce_a_max_by_max() -> None:
     scalars = bench.LoggerScalars()
     scalars.values["aerr/latent_norm"] = [1.0, 3.0]
@@ -364,7 +386,7 @@ def test_end_to_end_resume_and_plot(tmp_path: Path, capsys: pytest.CaptureFixtur
         rows = _read(directory / "evals.csv")
         assert [(r["target"], r["num_timesteps"]) for r in rows] == [("100", "100"), ("200", "200")]
         assert all(float(r["steps_per_s"]) > 0 and float(r["elapsed_s"]) > 0 for r in rows)
-        for name in ("model.zip", "replay_buffer.pkl", "params.txt"):
+        for name in ("model.zip", "replay_buffer.pkl", "params.txt", "settings.txt"):
             assert (directory / name).is_file()
         aerr_columns = {k for k in rows[0] if k.startswith("aerr/")}
         if method == "aerr_sac":

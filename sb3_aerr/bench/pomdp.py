@@ -45,7 +45,9 @@ env steps per second, AERR's scalars and pomdp-baselines' published figures for 
 A variant is named by ``--tag`` and configured by ``--params KEY:VALUE ...``: hyperparameters of
 the algorithm's constructor (e.g. ``learning_starts:50``, ``policy_kwargs:"dict(latent_dim=32)"``);
 ``METHOD.KEY:VALUE`` applies to one method only. Its runs are ``OUT/TASK/METHOD+TAG/``; a run
-records its parameters (``params.txt``) and refuses to resume with others. ``--steps`` and
+records its parameters (``params.txt``) and refuses to resume with others, and what its model was built
+with (``settings.txt``: the policy kwargs as resolved, space defaults included; ``summary.md`` flags the seeds of
+one method built differently, e.g. under an older version's defaults). ``--steps`` and
 ``--eval-freq`` take one number for every task or ``TASK=N`` items (e.g. ``--steps 5000
 LunarLanderContinuous-P-v0=50000``); the defaults depend on the task (Pendulum: 20000 steps,
 evaluations every 2000; LunarLander and locomotion: 100000, every 5000 and 10000).
@@ -82,7 +84,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecFrameStack
 
 from envs.pomdp import POMDP_TASKS, base_env_id, import_base_dependency, register_pomdp_envs
 from sb3_aerr import SAC as AERRSAC
-from sb3_aerr.bench.runs import check_params, load_checkpoint, save_checkpoint, write_csv
+from sb3_aerr.bench.runs import canonical, check_params, load_checkpoint, save_checkpoint, write_csv
 from sb3_aerr.sac.sac import reduced_by_max
 
 #: Method name -> label in tables and figures.
@@ -369,6 +371,39 @@ def evaluate(model: BaseAlgorithm, env: VecEnv, n_episodes: int) -> list[float]:
     return [float(r) for r in returns]  # type: ignore[union-attr]
 
 
+SETTINGS_FILE = "settings.txt"
+
+
+def settings_text(model: BaseAlgorithm) -> str:
+    """
+    What a new run was built with beyond its ``--params``: the policy kwargs as the algorithm resolved them
+    (AERR-SAC writes its space defaults there) and AERR's save format, so that seeds of one method started
+    under different package defaults can be told apart (:func:`settings_warning`).
+    """
+    settings = {"policy_kwargs": model.policy_kwargs, "aerr_save_format": getattr(model, "aerr_save_format", None)}
+    return repr(canonical(settings))
+
+
+def settings_warning(folder: Path, name: str) -> str | None:
+    """
+    A warning when the seeds of run name ``name`` in ``folder`` (``OUT/TASK``) were built with different
+    settings (their ``settings.txt``; runs from before the file have none and are not compared).
+    """
+    found = {
+        int(path.parent.name.removeprefix("seed")): path.read_text().strip()
+        for path in sorted((folder / name).glob(f"seed*/{SETTINGS_FILE}"))
+    }
+    groups: dict[str, list[int]] = defaultdict(list)
+    for seed, text in sorted(found.items()):
+        groups[text].append(seed)
+    if len(groups) < 2:
+        return None
+    seeds = " against ".join("seeds " + ", ".join(map(str, group)) for group in groups.values())
+    return (
+        f"**Warning**: the seeds of `{name}` were built with different settings ({seeds}; see their {SETTINGS_FILE})."
+    )
+
+
 def read_rows(path: Path) -> list[dict[str, float]]:
     """The rows of a CSV file of numbers (empty cells: nan); ``[]`` if there is none."""
     if not path.is_file():
@@ -431,6 +466,7 @@ def run_one(spec: RunSpec) -> str:
         print(f"{prefix}: resumed at {model.num_timesteps} steps", flush=True)
     else:
         model = build_model(spec, env)
+        (directory / SETTINGS_FILE).write_text(settings_text(model) + "\n")
     rows: list[dict[str, Any]] = [
         r for r in read_rows(directory / "evals.csv") if r["num_timesteps"] <= model.num_timesteps
     ]
@@ -607,6 +643,8 @@ def task_table(task: str, out: Path, steps: int, eval_freq: int) -> tuple[list[s
         reached = ", ".join(f"s{s} {int(rows[-1]['num_timesteps'])}" for s, rows in sorted(seeds.items()))
         cells.append(reached)
         lines.append("| " + " | ".join(cells) + " |")
+    warnings = [settings_warning(task_folder(out, task, name.partition("+")[0]), name) for name in curves]
+    lines += ["", *(w for w in warnings if w)] if any(warnings) else []
     lines += _aerr_lines(curves, at[-1])
     lines += _published_lines(task)
     return [*lines, "", f"![{task}]({task}.png)", ""], finals
