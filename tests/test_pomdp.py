@@ -347,10 +347,8 @@ def test_seeds_built_with_different_settings_are_flagged(tmp_path: Path) -> None
         directory = folder / "aerr_sac" / f"seed{seed}"
         directory.mkdir(parents=True)
         if sac_input is not None:  # seed 3: a run from before settings.txt
-            model = bench.build_model(
-                bench.RunSpec("Pendulum-P-v0", "aerr_sac", seed, 100, 100, 1, tmp_path, params=_tiny(sac_input)),
-                bench.make_env(bench.RunSpec("Pendulum-P-v0", "aerr_sac", seed, 100, 100, 1, tmp_path), seed=seed),
-            )
+            spec = bench.RunSpec("Pendulum-P-v0", "aerr_sac", seed, 100, 100, 1, tmp_path, params=_tiny(sac_input))
+            model = bench.build_model(spec, bench.make_env(spec, seed=seed))
             (directory / bench.SETTINGS_FILE).write_text(bench.settings_text(model) + "\n")
     warning = bench.settings_warning(folder, "aerr_sac")
     assert warning is not None and "seeds 0 against seeds 1, 2" in warning

@@ -54,13 +54,13 @@ def save_checkpoint(model: BaseAlgorithm, directory: Path) -> None:
     whole to temporary files first and then moved in place one after the other, so that a run killed
     mid-save keeps its last pair (:func:`load_checkpoint` refuses the rare pair a kill splits between the moves).
     """
-    model.save(directory / "model.tmp.zip")
+    moves = [("model.tmp.zip", "model.zip")]
+    model.save(directory / moves[0][0])
     if isinstance(model, OffPolicyAlgorithm):
-        model.save_replay_buffer(directory / "replay_buffer.tmp.pkl")
-        os.replace(directory / "model.tmp.zip", directory / "model.zip")
-        os.replace(directory / "replay_buffer.tmp.pkl", directory / "replay_buffer.pkl")
-    else:
-        os.replace(directory / "model.tmp.zip", directory / "model.zip")
+        moves.append(("replay_buffer.tmp.pkl", "replay_buffer.pkl"))
+        model.save_replay_buffer(directory / moves[1][0])
+    for temporary, final in moves:
+        os.replace(directory / temporary, directory / final)
 
 
 def load_checkpoint(cls: type[BaseAlgorithm], directory: Path, env: VecEnv, device: str) -> BaseAlgorithm:
