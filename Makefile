@@ -4,13 +4,18 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 PYTEST_ARGS ?=
+# The PyTorch installed before the package. On these machines pip finds torch 2.13.0 as a local CPU
+# wheel; elsewhere pick the CPU build explicitly, e.g.
+#   make install TORCH=torch TORCH_PIP_ARGS="--index-url https://download.pytorch.org/whl/cpu"
+TORCH ?= torch==2.13.0
+TORCH_PIP_ARGS ?=
 
 .PHONY: install demo test test-slow lint format bench clean
 
 $(STAMP): setup.cfg pyproject.toml
 	python3 -m venv $(VENV)
-	# A CPU build of PyTorch first, so that pip does not pull a multi-GB CUDA build.
-	$(PY) -m pip install --quiet torch==2.13.0
+	# PyTorch first, so that pip does not pull a multi-GB CUDA build as the package's dependency.
+	$(PY) -m pip install --quiet $(TORCH_PIP_ARGS) "$(TORCH)"
 	$(PY) -m pip install --quiet -e ".[tests,zoo,pomdp]"
 	touch $(STAMP)
 

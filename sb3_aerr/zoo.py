@@ -1,7 +1,7 @@
 """
 rl_zoo3 integration: AERR-SAC and the paper's baselines as rl_zoo3 algorithms.
 
-rl_zoo3 has no plugin mechanism (DESIGN, section 3): ``--algo`` choices come from
+rl_zoo3 has no plugin mechanism (docs/design.md, section 3): ``--algo`` choices come from
 ``rl_zoo3.utils.ALGOS`` and ``-optimize`` looks samplers up in
 ``rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER`` by the same name. :func:`register` extends both
 dicts in place, and :func:`zoo_experiment_manager` makes ``rl_zoo3.train.train()`` build a

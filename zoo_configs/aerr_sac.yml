@@ -4,12 +4,12 @@
 # The CPU-scale configuration is zoo_configs/aerr_sac_cpu.yml (rl_zoo3 keys configs by env id,
 # so each scale has its own file; the two baselines follow the same split).
 # Origins: [paper] the AERR paper; [SB3] Stable-Baselines3 2.9.2 SAC defaults (those of the SAC
-# paper, Haarnoja et al. 2018); [DESIGN] /work/shared/DESIGN.md; [choice] not in the paper, set
+# paper, Haarnoja et al. 2018); [DESIGN] docs/design.md; [choice] not in the paper, set
 # here and shared with the baselines in zoo_configs/sac.yml and zoo_configs/sac_shared.yml.
 RoombaDock-v0:                 # [paper] 84x84 grayscale front camera (envs/: 10 Hz, 50 s episodes)
   n_timesteps: 500000          # [choice] the paper's figure 6 does not state its step count
   policy: AERRPolicy
-  buffer_size: 500000          # [choice] every step of the run; AERR stores each image once (~3.5 GB)
+  buffer_size: 500000          # [choice] every step of the run; AERR stores each image once (~4.6 GB at 9166 B a step)
   learning_starts: 10000       # [choice] 20 episodes of random actions (the encoder runs, DESIGN 1)
   batch_size: 256              # [SB3]
   learning_rate: !!float 3e-4  # [SB3] SAC's actor, critic and entropy coefficient

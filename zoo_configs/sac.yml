@@ -1,5 +1,5 @@
 # Stock SB3 SAC baselines (the AERR paper, figure 6, second baseline: SAC("CnnPolicy") with
-# frame stacking, DESIGN section 1) and the privileged-state reference.
+# frame stacking, docs/design.md section 1) and the privileged-state reference.
 #   python -m sb3_aerr.train --algo sac --env RoombaDock-v0 -conf zoo_configs/sac.yml
 # SAC numbers are those of zoo_configs/aerr_sac.yml (same origins); CPU scale: sac_cpu.yml.
 RoombaDock-v0:
@@ -16,7 +16,7 @@ RoombaDock-v0:
   gradient_steps: 1
   policy_kwargs: "dict(features_extractor_kwargs=dict(features_dim=512), net_arch=[256, 256])"
 
-# The privileged state vector: the reference curve for the pixel agents (DESIGN section 4:
+# The privileged state vector: the reference curve for the pixel agents (docs/design.md section 4:
 # the task was tuned until SAC here docks in >= 80% of episodes within 30k steps).
 RoombaDockState-v0:
   n_timesteps: 30000           # [DESIGN] section 4

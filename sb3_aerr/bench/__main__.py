@@ -1,4 +1,7 @@
-"""``python -m sb3_aerr.bench NAME [args]``: run one benchmark (``all`` runs each with its defaults)."""
+"""
+``python -m sb3_aerr.bench NAME [args]``: run one benchmark (``all`` runs each with its defaults, except curves,
+dock_probe and pomdp, which train for hours).
+"""
 
 import importlib
 import sys

@@ -29,7 +29,7 @@ LOG_STD_MIN, LOG_STD_MAX = -10.0, 2.0
 # Key of the single observation part of a non-Dict observation space.
 OBS_KEY = "obs"
 # (kernel, stride) of the four conv layers of the default image trunk. The first two downsample
-# early (cheap on CPU, DESIGN section 5); see `conv_spec` for the padding of the 3x3 layers.
+# early (cheap on CPU, docs/design.md section 5); see `conv_spec` for the padding of the 3x3 layers.
 CONV_LAYERS: tuple[tuple[int, int], ...] = ((8, 4), (4, 2), (3, 1), (3, 1))
 
 
