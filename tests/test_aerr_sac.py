@@ -6,6 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
@@ -134,6 +135,52 @@ def test_a_checkpoint_continues_training_exactly(tmp_path):
     np.testing.assert_array_equal(loaded.replay_buffer.latents, model.replay_buffer.latents)  # refreshed alike
 
 
+def test_a_buffer_loaded_into_a_running_model_starts_new_episodes(tmp_path):
+    """The loaded buffer ends inside an episode that the live env has left: its next step starts a new
+    episode, so the buffer's last step gets no successor from another time."""
+    model = tiny_model(BitMemoryEnv(episode_length=50), learning_starts=1000)
+    model.learn(80)  # the buffer's last row: step 29 of the second episode
+    model.save_replay_buffer(tmp_path / "buffer")
+    model.learn(10, reset_num_timesteps=False)  # the env goes on to step 39
+    model.load_replay_buffer(tmp_path / "buffer")
+    model.learn(5, reset_num_timesteps=False)
+    buffer = model.replay_buffer
+    assert buffer.size() == 85
+    assert buffer.episode_steps[80, 0] == 0 and buffer.episode_ids[80, 0] != buffer.episode_ids[79, 0]
+    np.testing.assert_array_equal(model._rollout_memory.episode_steps, [5])
+
+
+class StopAfter(BaseCallback):
+    """Stops training once ``n`` env steps have been taken (before the last one is stored)."""
+
+    def __init__(self, n: int) -> None:
+        super().__init__()
+        self.n = n
+
+    def _on_step(self) -> bool:
+        return self.num_timesteps < self.n
+
+
+def test_a_step_lost_to_a_stopping_callback_does_not_join_episodes():
+    """SB3 drops the step at which a callback stops training; the next learn() restarts the envs, so the
+    acting memory and the buffer agree again and no stored step follows the lost one."""
+    model = tiny_model(BitMemoryEnv(episode_length=10), learning_starts=1000)
+    model.learn(100, callback=StopAfter(7))
+    buffer = model.replay_buffer
+    assert buffer.size() == 6 and buffer.has_staged_step
+    model.learn(3, reset_num_timesteps=False)
+    assert buffer.size() == 9 and not buffer.has_staged_step
+    assert buffer.episode_steps[6, 0] == 0 and buffer.episode_ids[6, 0] != buffer.episode_ids[5, 0]
+    np.testing.assert_array_equal(model._rollout_memory.episode_steps, [3])
+
+
+def test_the_policy_device_is_read_again_after_a_move():
+    policy = tiny_model(BitMemoryEnv()).policy
+    assert policy.device == th.device("cpu")  # read once, then kept
+    policy.to("meta")
+    assert policy.device == th.device("meta")
+
+
 def test_memory_state_is_carried_by_evaluate_policy():
     env = make_vec_env(lambda: BitMemoryEnv(episode_length=10), n_envs=2, seed=0)
     model = tiny_model(env)
@@ -174,6 +221,7 @@ def test_predict_resets_memory_at_episode_start():
         (dict(latent_dim=0), "latent_dim"),
         (dict(priors=("unconditional", "lateral")), "unknown prior"),
         (dict(beta=-1.0), "beta"),
+        (dict(priors=("unconditional", "forward"), beta={"forward": 0.01}), "missing \\['unconditional'\\]"),
         (dict(obs_loss_weight=float("nan")), "obs_loss_weight"),
         (dict(latent_bound=0.0), "latent_bound"),
         (dict(latent_bound=float("inf")), "latent_bound"),

@@ -125,6 +125,8 @@ def test_refuses_bad_configuration():
         AERRReplayBuffer(33, OBS_SPACE, ACT_SPACE, latent_dim=4, lags=(1, 2, 4, 8, 16, 32))
     with pytest.raises(ValueError, match="strictly increasing"):
         AERRReplayBuffer(100, OBS_SPACE, ACT_SPACE, latent_dim=4, lags=(1, 4, 2))
+    with pytest.raises(ValueError, match="handle_timeout_termination"):
+        AERRReplayBuffer(100, OBS_SPACE, ACT_SPACE, latent_dim=4, lags=(1,), handle_timeout_termination=False)
     buffer = AERRReplayBuffer(100, OBS_SPACE, ACT_SPACE, latent_dim=2, lags=(1,))
     with pytest.raises(RuntimeError, match="stage_latents"):
         buffer.add(np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{}])

@@ -57,6 +57,7 @@ def test_early_settings_are_saved(tmp_path):
         (dict(early_train_freq=True), "early_train_freq must be an integer >= 1"),
         (dict(early_steps=-1, early_train_freq=1), "early_steps must be an integer >= 0"),
         (dict(early_steps=100), "needs early_train_freq"),
+        (dict(early_train_freq=1), "needs early_steps > 0"),
     ],
 )
 def test_bad_early_settings_are_refused(kwargs, message):

@@ -101,3 +101,15 @@ def test_saved_and_loaded(tmp_path):
     assert loaded.policy.target_encoder_tau == 0.05
     for p, q in zip(model.policy.target_encoder.parameters(), loaded.policy.target_encoder.parameters(), strict=True):
         np.testing.assert_array_equal(p.detach().numpy(), q.detach().numpy())
+
+
+def test_running_statistics_are_copied_to_the_target():
+    """Normalisation buffers of the trunk (none in the built-in layers; a custom trunk may have them) are
+    copied into the target encoder, as SB3 copies the critic's."""
+    model = model_with_target(tau=0.05)
+    policy = model.policy
+    policy.aerr.trunk.add_module("stats", nn.BatchNorm1d(3))
+    policy.target_encoder["trunk"].add_module("stats", nn.BatchNorm1d(3))
+    policy.aerr.trunk.stats.running_mean.fill_(2.0)
+    model.learn(110)  # updates from step 100
+    th.testing.assert_close(policy.target_encoder["trunk"].stats.running_mean, th.full((3,), 2.0))

@@ -47,8 +47,8 @@ class AERRReplayBuffer(ReplayBuffer):
     :param device: PyTorch device of the sampled tensors
     :param n_envs: number of parallel environments
     :param optimize_memory_usage: accepted for SB3 compatibility; observations are always stored once
-    :param handle_timeout_termination: accepted for SB3 compatibility; truncation is always told
-        apart from termination (truncated episodes bootstrap from their terminal observation)
+    :param handle_timeout_termination: must be True (SB3's default): truncation is always told apart
+        from termination (truncated episodes bootstrap from their terminal observation); False is refused
     :param refresh_latents: write recomputed latents back (the AERR method); False is an
         ablation that keeps the latents the agent acted on
     :param obs_lags: lags (a subset of ``lags``) at which samples also carry the past observations
@@ -108,7 +108,12 @@ class AERRReplayBuffer(ReplayBuffer):
             )
         self.n_steps, self.gamma = check_n_step_returns(n_steps, gamma)
         self.latent_dim = latent_dim
-        self.optimize_memory_usage = False  # observations are always stored once
+        if not handle_timeout_termination:
+            raise ValueError(
+                "AERRReplayBuffer always keeps time-limit truncation apart from termination "
+                "(handle_timeout_termination=True): the episode's end and its bootstrap are stored separately"
+            )
+        self.optimize_memory_usage = False  # observations are always stored once (memory-optimal already)
         self.handle_timeout_termination = True
         self.refresh_latents = refresh_latents
         rows, envs = self.buffer_size, n_envs
@@ -158,6 +163,15 @@ class AERRReplayBuffer(ReplayBuffer):
         if not np.all(np.isfinite(latents)):
             raise ValueError("latents to store are not finite")
         self._staged_latents = latents
+
+    @property
+    def has_staged_step(self) -> bool:
+        """Whether latents were staged for a step that no :meth:`add` has stored yet."""
+        return getattr(self, "_staged_latents", None) is not None
+
+    def discard_staged_step(self) -> None:
+        """Drop the latents of a step that will not be stored (its env step was lost or its envs reset)."""
+        self._staged_latents = None
 
     def add(
         self,

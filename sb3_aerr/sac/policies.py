@@ -12,6 +12,7 @@ from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, FlattenExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from stable_baselines3.common.utils import get_parameters_by_name
 from stable_baselines3.sac.policies import SACPolicy
 from torch import nn
 
@@ -243,7 +244,12 @@ def resolve_betas(beta: float | Mapping[str, float], priors: Sequence[str]) -> d
         unknown = set(beta) - set(priors)
         if unknown:
             raise ValueError(f"beta names priors that are not enabled: {sorted(unknown)} (priors={tuple(priors)})")
-        return {name: check_weight(f"beta[{name!r}]", beta.get(name, 1.0)) for name in priors}
+        missing = [name for name in priors if name not in beta]
+        if missing:
+            raise ValueError(
+                f"beta must give a weight for every enabled prior; missing {missing} (priors={tuple(priors)})"
+            )
+        return {name: check_weight(f"beta[{name!r}]", beta[name]) for name in priors}
     value = check_weight("beta", beta)
     return dict.fromkeys(priors, value)
 
@@ -284,7 +290,7 @@ class AERRPolicy(SACPolicy):
     :param priors: Enabled priors, any of ``"unconditional"`` (``N(0, I)``), ``"forward"``
         (``p(Z_t | Z_{t-1}, A_{t-1})``) and ``"associative"`` (``p(Z_t | O_t)``); all three is the
         paper's combined system
-    :param beta: KL weight of each prior: one number, or a dict by prior name
+    :param beta: KL weight of each prior: one number, or a dict naming every enabled prior
     :param obs_loss_weight: Weight of the observation reconstruction term
     :param action_loss_weight: Weight of the previous-action reconstruction term
     :param first_loss_weight: Weight of the first-step reconstruction term
@@ -747,6 +753,19 @@ class AERRPolicy(SACPolicy):
         """The parameters that :attr:`target_encoder` averages, in its order: the trunk's, then the posterior's."""
         return [*self.aerr.trunk.parameters(), *self.aerr.posterior.parameters()]
 
+    def encoder_running_stats(self) -> tuple[list[th.Tensor], list[th.Tensor]]:
+        """
+        The running statistics (normalisation buffers) of the trunk and posterior, and of :attr:`target_encoder`
+        in the same order, which copies them (the built-in layers have none; a custom trunk may).
+        """
+        assert self.target_encoder is not None, "no target encoder (target_encoder_tau=0)"
+        online = [self.aerr.trunk, self.aerr.posterior]
+        target = [self.target_encoder["trunk"], self.target_encoder["posterior"]]
+        return (
+            [stat for module in online for stat in get_parameters_by_name(module, ["running_"])],
+            [stat for module in target for stat in get_parameters_by_name(module, ["running_"])],
+        )
+
     def target_latents(
         self,
         parts: dict[str, th.Tensor],
@@ -773,6 +792,24 @@ class AERRPolicy(SACPolicy):
     def history_length(self) -> int:
         """Number of past latents the acting memory keeps: the longest lag."""
         return int(self.lags[-1])
+
+    @property
+    def device(self) -> th.device:
+        """
+        The device of the policy's parameters (SB3's, read from the first one), kept once read: acting reads it
+        every step, and finding the first parameter walks the modules (about 5% of an acting step at 84 px).
+        Moving the policy (``to``, ``cuda``, ``cpu``, ...) forgets it.
+        """
+        device = self.__dict__.get("_device")
+        if device is None:
+            device = super().device
+            if next(self.parameters(), None) is not None:  # not the fallback of a policy without parameters
+                self.__dict__["_device"] = device
+        return device
+
+    def _apply(self, fn: Any, *args: Any, **kwargs: Any) -> "AERRPolicy":
+        self.__dict__.pop("_device", None)
+        return super()._apply(fn, *args, **kwargs)
 
     def initial_memory(self, n_envs: int) -> AERRMemory:
         """The memory before the first step of an episode, for ``n_envs`` environments."""
@@ -803,7 +840,7 @@ class AERRPolicy(SACPolicy):
         :param features: the trunk features of ``observation``, if already computed
         :return: ``[n_envs, latent_dim]``
         """
-        device = self.device  # a walk over the modules: read once
+        device = self.device
         lags = np.asarray(self.lags)
         context = th.as_tensor(memory.latents[:, lags - 1], device=device)  # [n, L, D]
         mask = th.as_tensor(memory.episode_steps[:, None] >= lags[None], device=device).float()

@@ -115,7 +115,7 @@ class SAC(SB3SAC):
     steps (unit: steps) instead of every ``train_freq``, with the same ``gradient_steps``; after
     them, every ``train_freq``. So ``train_freq=2, early_train_freq=1, early_steps=25_000`` makes
     one update per environment step while the agent starts learning, and one every two steps after.
-    Off by default (``early_steps=0``).
+    Off by default (``early_steps=0``); each of the two needs the other.
 
     Papers: "Auto-Encoding Recurrent Representations" (AERR) and Haarnoja et al., 2018 (SAC,
     https://arxiv.org/abs/1801.01290).
@@ -155,6 +155,10 @@ class SAC(SB3SAC):
         early_steps = check_count("early_steps", early_steps)
         if early_steps > 0 and early_train_freq is None:
             raise ValueError(f"early_steps={early_steps} needs early_train_freq (how often to train during them)")
+        if early_train_freq is not None and early_steps == 0:
+            raise ValueError(
+                f"early_train_freq={early_train_freq} needs early_steps > 0 (how long the early phase lasts)"
+            )
         self.early_train_freq = early_train_freq
         self.early_steps = early_steps
         # A new model records its settings in full (_setup_model). SB3's load builds the model with
@@ -245,6 +249,12 @@ class SAC(SB3SAC):
         tb_log_name: str = "run",
         progress_bar: bool = False,
     ) -> tuple[int, BaseCallback]:
+        if isinstance(self.replay_buffer, AERRReplayBuffer) and self.replay_buffer.has_staged_step:
+            # A callback stopped the last learn() between acting and storing: that step is lost (as in SB3)
+            # and the acting memory is a step ahead of the buffer. The envs restart instead of joining the
+            # lost step's episode (or, if it ended, the next one) to the stored one.
+            self._last_obs = None
+            self.replay_buffer.discard_staged_step()
         envs_reset = reset_num_timesteps or self._last_obs is None
         result = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
         if self.uses_aerr and (envs_reset or self._rollout_memory is None):
@@ -254,11 +264,18 @@ class SAC(SB3SAC):
         return result
 
     def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:
+        """
+        Load a replay buffer (SB3's ``load_replay_buffer``). An AERR buffer continues the episodes it was
+        saved in, which the live envs are not in: the envs start new episodes at the next ``learn()``, as
+        they do after ``SAC.load`` (``truncate_last_traj`` concerns SB3's ``HerReplayBuffer`` only).
+        """
         super().load_replay_buffer(path, truncate_last_traj)
         if self.uses_aerr and isinstance(self.replay_buffer, AERRReplayBuffer):
             # The buffer stores one-step rewards and forms n-step returns when sampled: it takes the
             # algorithm's n_steps and gamma (a buffer pickled before n-step returns has 1 and 0.99).
             self.replay_buffer.n_steps, self.replay_buffer.gamma = int(self.n_steps), float(self.gamma)
+            self.replay_buffer.discard_staged_step()
+            self._last_obs = None  # the next learn() resets the envs, the acting memory and the buffer's episodes
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_rollout_memory"]
@@ -481,6 +498,7 @@ class SAC(SB3SAC):
                         policy.target_encoder.parameters(),
                         policy.target_encoder_tau,
                     )
+                    polyak_update(*policy.encoder_running_stats(), 1.0)  # copied, as SB3 does the critic's
 
             # 4. Refresh: the buffer gets the recomputed mu_t at t and mu_s at the bootstrap step s.
             self.replay_buffer.update_latents(data, latents.detach().cpu().numpy(), next_latents.cpu().numpy())
