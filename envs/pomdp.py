@@ -131,11 +131,12 @@ class MaskedObservation(gym.ObservationWrapper):
 def _check_indices(indices: Sequence[int], size: int) -> tuple[int, ...]:
     """``indices`` as a tuple of ints after checking them against a ``size``-dimensional observation."""
     try:
-        kept = tuple(int(i) for i in indices)
-    except (TypeError, ValueError) as error:
+        items = list(indices)
+    except TypeError as error:
         raise ValueError(f"indices must be a sequence of integers, got {indices!r}") from error
-    if any(kept[k] != indices[k] for k in range(len(kept))):
+    if not all(isinstance(i, (int, np.integer)) and not isinstance(i, (bool, np.bool_)) for i in items):
         raise ValueError(f"indices must be integers, got {indices!r}")
+    kept = tuple(int(i) for i in items)
     if not kept:
         raise ValueError("indices must keep at least one dimension")
     bad = [i for i in kept if not 0 <= i < size]

@@ -305,8 +305,12 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
         self.heading_radius = float(heading_radius)
         self.potential_scale = float(potential_scale)
 
-        self._state_low = np.array([-6.0, -6.0, -1.0, -1.0, 0.0, -1.0, -1.0] + [0.0] * STATE_RAYS, dtype=np.float32)
-        self._state_high = np.array([6.0, 6.0, 1.0, 1.0, 8.0, 1.0, 1.0] + [1.0] * STATE_RAYS, dtype=np.float32)
+        # Bounds of the dock-frame position and of the distance: 6 m and 8 m hold the default rooms (up to 5 m a
+        # side, 7.1 m across); larger rooms widen them, so that no state saturates.
+        reach = max(6.0, float(max_room_size) + 0.5)
+        across = max(8.0, math.sqrt(2.0) * float(max_room_size) + 0.5)
+        self._state_low = np.array([-reach, -reach, -1.0, -1.0, 0.0, -1.0, -1.0] + [0.0] * STATE_RAYS, dtype=np.float32)
+        self._state_high = np.array([reach, reach, 1.0, 1.0, across, 1.0, 1.0] + [1.0] * STATE_RAYS, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         if obs_mode == "camera":
             self.observation_space = spaces.Box(0, 255, (self.image_size, self.image_size, 1), dtype=np.uint8)
@@ -343,7 +347,7 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
     @property
     def sim_time(self) -> float:
         """Simulated time since reset (s)."""
-        return self._steps * CONTROL_DT
+        return round(self._steps * CONTROL_DT, 9)  # 10.6, not 10.600000000000001
 
     def dock_frame_to_world(self, x: float, y: float, heading_error: float) -> tuple[float, float, float]:
         """World pose of a robot at ``(x, y)`` in the dock frame with the given heading error.
@@ -416,6 +420,7 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
         :param options: ``{"robot_pose": (x, y, yaw)}`` starts the robot at that world pose instead
         :return: observation and info
         """
+        self._check_open()
         super().reset(seed=seed)
         layout = sample_layout(
             self.np_random,
@@ -444,10 +449,15 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
         :return: observation, reward, terminated, truncated (always ``False``; the time limit truncates)
             and info
         """
+        self._check_open()
         if self._scene.layout is None:
             raise RuntimeError("call reset() before step()")
-        a0 = min(1.0, max(-1.0, float(action[0])))
-        a1 = min(1.0, max(-1.0, float(action[1])))
+        values = np.asarray(action, dtype=np.float64).reshape(-1)
+        if values.shape != (2,):
+            raise ValueError(f"action must be (speed, turn), shape (2,), got shape {np.shape(action)}")
+        if np.isnan(values).any():
+            raise ValueError(f"action contains NaN: {values.tolist()}")
+        a0, a1 = (float(v) for v in np.clip(values, -1.0, 1.0))
         speed = a0 * (V_MAX if a0 >= 0.0 else -V_MIN)
         turn = a1 * W_MAX
         s = self._scene
@@ -498,6 +508,7 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
         if self.render_mode is None:
             gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array' to gym.make")
             return None
+        self._check_open()
         s = self._scene
         if s.layout is None:
             raise RuntimeError("call reset() before render()")
@@ -511,6 +522,10 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
     def close(self) -> None:
         """Disconnect the PyBullet client; idempotent."""
         self._scene.close()
+
+    def _check_open(self) -> None:
+        if self._scene.client < 0:
+            raise RuntimeError("the env is closed: make a new one")
 
     def __del__(self) -> None:
         with contextlib.suppress(Exception):  # interpreter shutdown may have torn pybullet down

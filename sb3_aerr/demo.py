@@ -74,8 +74,11 @@ def main(argv: list[str] | None = None) -> None:
             print(f"no shipped agent at {DEFAULT_AGENT}: the demo trains and shows its own run only")
     elif args.agent and not os.path.isfile(args.agent):
         parser.error(f"--agent {args.agent}: no such file (pass --agent '' to skip the trained agent)")
-    if args.agent_rooms < 1:
-        parser.error(f"--agent-rooms must be >= 1, got {args.agent_rooms}")
+    for flag, value in (("--steps", args.steps), ("--episodes", args.episodes), ("--agent-rooms", args.agent_rooms)):
+        if value < 1:  # rl_zoo3 reads -n 0 as "the config's n_timesteps"
+            parser.error(f"{flag} must be >= 1, got {value}")
+    if args.seed < 0 or args.agent_seed < 0:
+        parser.error(f"--seed and --agent-seed must be >= 0, got {args.seed} and {args.agent_seed}")
     if not os.path.isfile(args.config):
         raise SystemExit(f"config file not found: {args.config} (run from the repository root or pass --config)")
     start = time.perf_counter()
@@ -92,7 +95,8 @@ def main(argv: list[str] | None = None) -> None:
     run = runs[-1]
     model, buffer = os.path.join(run, "RoombaDock-v0.zip"), os.path.join(run, "replay_buffer.pkl")
     figures = os.path.join(args.out, "memory")
-    memory_argv = ["--model", model, "--env", "RoombaDock-v0", "--env-kwargs", '{"image_size": 36}',
+    image_size, _ = play.camera_of(play.load_agent(model))  # the config's camera (36 px for the CPU config)
+    memory_argv = ["--model", model, "--env", "RoombaDock-v0", "--env-kwargs", f'{{"image_size": {image_size}}}',
                    "--episodes", str(args.episodes), "--max-episode-steps", "120", "--out", figures]  # fmt: skip
     if os.path.isfile(buffer):
         memory_argv += ["--buffer", buffer]

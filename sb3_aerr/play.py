@@ -223,6 +223,14 @@ def main(argv: list[str] | None = None) -> PlayResult:
         parser.error(f"--rooms must be >= 1, got {args.rooms}")
     if args.video_rooms < 0 or ((args.video or args.strip) and args.video_rooms < 1):
         parser.error(f"--video-rooms must be >= 1 with --video or --strip, got {args.video_rooms}")
+    if args.seed < 0:
+        parser.error(f"--seed must be >= 0, got {args.seed}")
+    if args.render_size < 16:
+        parser.error(f"--render-size must be >= 16, got {args.render_size}")
+    if args.video and os.path.splitext(args.video)[1].lower() not in (".gif", ".mp4"):
+        parser.error(f"--video {args.video}: the suffix must be .gif or .mp4")
+    if args.strip and os.path.splitext(args.strip)[1].lower() != ".png":
+        parser.error(f"--strip {args.strip}: the suffix must be .png")
     th.set_num_threads(max(1, int(os.environ.get("OMP_NUM_THREADS", "1"))))
     recorded = args.video_rooms if args.video or args.strip else 0
     try:

@@ -6,7 +6,7 @@ Train with rl_zoo3, AERR-SAC and the baselines included::
 Every rl_zoo3 option works (``--eval-freq``, ``--save-freq``, ``-tb``, ``--env-kwargs``,
 ``-params``, ``-optimize`` with ``--storage`` / ``--study-name``, ...): this imports ``envs``
 (registering RoombaDock-v0), registers the sb3_aerr algorithms (:mod:`sb3_aerr.zoo`) and calls
-``rl_zoo3.train.train()``.
+``rl_zoo3.train.train()``. A bad config key or value is reported in one line naming it (exit code 2).
 """
 
 import sys
@@ -35,4 +35,8 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except zoo.ConfigError as error:  # a bad config key or value: one line naming it, as argparse does
+        print(f"python -m sb3_aerr.train: error: {error}", file=sys.stderr)
+        raise SystemExit(2) from None

@@ -225,7 +225,7 @@ def _init_parameters(cls: type) -> tuple[dict[str, inspect.Parameter], bool]:
         for name, param in signature.parameters.items():
             if param.kind is param.VAR_KEYWORD:
                 var_kw = True
-            elif param.kind is not param.VAR_POSITIONAL and name != "self":
+            elif param.kind is not param.VAR_POSITIONAL and name != "self" and not name.startswith("_"):
                 params.setdefault(name, param)
         if not var_kw:
             return params, False

@@ -145,3 +145,71 @@ def test_memory_cli_refuses_bad_env_kwargs_and_buffer(saved_models, capsys, tmp_
     assert "--env-kwargs" in line
     line = memory_cli_error(capsys, ["--model", model, "--env", "Counting36-v0", "--buffer", "nope.pkl", *out])
     assert "--buffer nope.pkl: no such file" in line
+
+
+@pytest.mark.parametrize(
+    "extra, expected",
+    [
+        (["--episodes", "0"], "--episodes must be >= 1, got 0"),
+        (["--max-steps-back", "-1"], "--max-steps-back must be >= 0"),
+        (["--max-episode-steps", "0"], "--max-episode-steps must be >= 2"),
+        (["--horizon", "-3"], "--horizon must be >= 1"),
+        (["--every", "0"], "--every must be >= 1"),
+        (["--seed", "-1"], "--seed must be >= 0"),
+        (["--env", "RoombaDock-v0", "--env-kwargs", '{"bogus": 1}'], "--env-kwargs {'bogus': 1}: TypeError"),
+    ],
+)
+def test_memory_cli_refuses_bad_arguments_in_one_line(saved_models, capsys, tmp_path, extra, expected):
+    argv = ["--model", str(saved_models / "aerr.zip"), "--env", "Counting36-v0", "--out", str(tmp_path / "out")]
+    line = memory_cli_error(capsys, [*argv, *extra])  # a second --env wins
+    assert expected in line, line
+    assert not (tmp_path / "out").exists()  # nothing written for a refused call
+
+
+def test_memory_cli_refuses_a_bad_buffer_a_file_as_out_and_a_vector_model(saved_models, capsys, tmp_path):
+    model = str(saved_models / "aerr.zip")
+    junk = tmp_path / "buffer.pkl"
+    junk.write_text("not a pickle")
+    argv = ["--model", model, "--env", "Counting36-v0"]
+    line = memory_cli_error(capsys, [*argv, "--buffer", str(junk), "--out", str(tmp_path / "out")])
+    assert "not a loadable replay buffer" in line
+    line = memory_cli_error(capsys, [*argv, "--out", model])
+    assert "is a file, not a folder" in line
+    vector = SAC(AERRPolicy, "Pendulum-P-v0", buffer_size=100, policy_kwargs=dict(latent_dim=4, lags=(1, 2)))
+    vector.save(tmp_path / "vector.zip")
+    line = memory_cli_error(
+        capsys, ["--model", str(tmp_path / "vector.zip"), "--env", "Pendulum-P-v0", "--out", str(tmp_path / "o")]
+    )
+    assert "observes no image" in line
+
+
+def test_train_cli_reports_a_bad_config_in_one_line(tmp_path):
+    config = tmp_path / "bad.yml"
+    config.write_text("RoombaDock-v0:\n  n_timesteps: 100\n  policy: AERRPolicy\n  batch_szie: 32\n")
+    result = subprocess.run(
+        [sys.executable, "-m", "sb3_aerr.train", "--algo", "aerr_sac", "--env", "RoombaDock-v0", "-conf", str(config),
+         "-f", str(tmp_path / "logs")],
+        cwd=ROOT, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr and "unknown hyperparameter for aerr_sac 'batch_szie'" in result.stderr
+
+
+@pytest.mark.parametrize(
+    "argv, expected",
+    [
+        (["--steps", "1", "--batch-size", "0"], "--batch-size must be >= 1"),
+        (["--steps", "0"], "--steps must be >= 1"),
+        (["--action-noise", "nan"], "--action-noise must be a finite number >= 0"),
+        (["--env", "NoSuchEnv-v0"], "--env NoSuchEnv-v0"),
+        (["--policy-kwargs", "[1]"], "--policy-kwargs must be a JSON object"),
+        (["--buffer", "missing.pkl"], "--buffer missing.pkl: no such file"),
+    ],
+)
+def test_fit_cli_refuses_bad_arguments(capsys, tmp_path, argv, expected):
+    from sb3_aerr.memory.fit import main as fit_main
+
+    with pytest.raises(SystemExit) as exit_info:
+        fit_main([*argv, "--out", str(tmp_path / "m.zip")])
+    assert exit_info.value.code == 2
+    assert expected in capsys.readouterr().err

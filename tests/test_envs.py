@@ -359,6 +359,37 @@ def test_close_idempotent() -> None:
     env.close()
     env.close()
     assert env.unwrapped._scene.client == -1  # type: ignore[attr-defined]
+    for call in (lambda: env.unwrapped.reset(seed=0), lambda: env.unwrapped.step(np.zeros(2))):
+        with pytest.raises(RuntimeError, match="the env is closed"):
+            call()
+
+
+def test_bad_actions_are_refused_and_large_ones_clipped() -> None:
+    env = RoombaDockEnv(obs_mode="state")
+    env.reset(seed=0)
+    for action, message in (([np.nan, 0.0], "NaN"), ([0.0, 0.0, 0.0], r"shape \(2,\)"), ([0.0], r"shape \(2,\)")):
+        with pytest.raises(ValueError, match=message):
+            env.step(np.array(action))
+    twin = RoombaDockEnv(obs_mode="state")
+    twin.reset(seed=0)
+    clipped, *_ = env.step(np.array([5.0, -np.inf]))
+    reference, *_ = twin.step(np.array([1.0, -1.0]))
+    np.testing.assert_array_equal(clipped, reference)
+    env.close()
+    twin.close()
+
+
+def test_state_bounds_hold_large_rooms() -> None:
+    env = RoombaDockEnv(obs_mode="state", min_room_size=8.0, max_room_size=9.0)
+    assert env.observation_space.high[0] == 9.5 and env.observation_space.high[4] > 9.0 * np.sqrt(2)
+    for seed in range(10):
+        obs, info = env.reset(seed=seed)
+        assert env.observation_space.contains(obs)
+        assert obs[4] == pytest.approx(info["distance_to_dock"], abs=1e-4)  # not clipped at the old 8 m
+    env.close()
+    default = RoombaDockEnv(obs_mode="state")
+    assert (default.observation_space.high[0], default.observation_space.high[4]) == (6.0, 8.0)  # unchanged
+    default.close()
 
 
 def _rss_mb() -> float:

@@ -148,7 +148,12 @@ def test_cli_writes_figures_and_metrics(trained, tmp_path):
         assert (out / name).stat().st_size > 0, name
     for name in ("recall_errors.png", "imagine_errors.png", "recall_errors.csv", "imagine_errors.csv"):
         assert (out / name).stat().st_size > 0, name
-    metrics = json.loads((out / "metrics.json").read_text())
+
+    def strict(constant: str) -> None:
+        raise AssertionError(f"metrics.json holds {constant}")
+
+    metrics = json.loads((out / "metrics.json").read_text(), parse_constant=strict)  # strict JSON: no Infinity, NaN
+    assert metrics["recall"]["psnr_current_frame"][0] is None  # the current frame against itself: infinite
     assert metrics["recall"]["steps_back"] == list(range(EPISODE))
     assert metrics["recall_summary"]["beats_mean_frame"]
     assert {"distance_mean", "distance_random"} <= set(metrics["associate"])
@@ -196,3 +201,24 @@ def test_callback_copies_the_training_env_and_logs_at_the_end(tmp_path):
 def test_callback_refuses_bad_settings(kwargs, match):
     with pytest.raises(ValueError, match=match):
         MemoryLogCallback(**kwargs)
+
+
+def test_a_failed_cli_run_leaves_the_folder_as_it_was(trained, tmp_path, monkeypatch):
+    from sb3_aerr.memory import __main__ as memory_cli
+
+    if "WideBar-v0" not in gym.registry:
+        gym.register("WideBar-v0", entry_point=lambda **kw: WideBarEnv(EPISODE))
+    path = str(tmp_path / "model.zip")
+    trained.save(path)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "metrics.json").write_text("{}")  # an earlier run's
+
+    def fail(*args, **kwargs):
+        raise RuntimeError("failed half-way")
+
+    monkeypatch.setattr(memory_cli, "imagine_errors", fail)  # after the recall figures are written
+    with pytest.raises(RuntimeError, match="half-way"):
+        memory_main(["--model", path, "--env", "WideBar-v0", "--episodes", "2", "--out", str(out), "--horizon", "2"])
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json"] and (out / "metrics.json").read_text() == "{}"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.zip", "out"]  # no staging folder left

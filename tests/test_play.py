@@ -122,6 +122,31 @@ def test_play_refuses_bad_counts(aerr_agent, capsys):
         play(load_agent(aerr_agent), rooms=0, seed=0)
 
 
+@pytest.mark.parametrize(
+    "extra, expected",
+    [
+        (["--seed", "-1"], "--seed must be >= 0"),
+        (["--render-size", "0"], "--render-size must be >= 16"),
+        (["--video", "v.txt"], "the suffix must be .gif or .mp4"),
+        (["--strip", "s.jpg"], "the suffix must be .png"),
+    ],
+)
+def test_play_refuses_bad_arguments_before_playing(aerr_agent, capsys, extra, expected):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--model", aerr_agent, *extra])
+    assert exit_info.value.code == 2 and expected in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag", ["--steps", "--episodes"])
+def test_demo_refuses_counts_below_one_before_training(tmp_path, capsys, flag):
+    from sb3_aerr.demo import main as demo_main
+
+    with pytest.raises(SystemExit) as exit_info:
+        demo_main(["--out", str(tmp_path), "--agent", "", flag, "0"])
+    assert exit_info.value.code == 2 and f"{flag} must be >= 1" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
+
+
 def test_demo_shows_the_agent_it_is_given(aerr_agent, tmp_path, capsys):
     from sb3_aerr.demo import show_agent
 

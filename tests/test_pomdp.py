@@ -176,6 +176,8 @@ def test_bad_indices_and_ids() -> None:
         ([], "at least one"),
         ([1, 1], "distinct"),
         ([0.5], "integers"),
+        ([1.0], "integers"),
+        ([True], "integers"),
         ("ab", "integers"),
     ):
         with pytest.raises(ValueError, match=message):

@@ -18,7 +18,9 @@ records ``--episodes`` episodes with the agent (or ``--policy scripted`` / ``ran
 import argparse
 import json
 import os
+import shutil
 import sys
+import tempfile
 import time
 from typing import Any
 
@@ -29,7 +31,7 @@ import torch as th
 from sb3_aerr.common.cli import UsageError, load_sac
 from sb3_aerr.memory.associate import associate
 from sb3_aerr.memory.callbacks import named_controller
-from sb3_aerr.memory.episodes import record_episodes
+from sb3_aerr.memory.episodes import observation_parts, record_episodes
 from sb3_aerr.memory.figures import (
     associate_figure,
     image_part,
@@ -51,8 +53,6 @@ def _controller(name: str, seed: int) -> Any:
 
 def _spaces_match(model_space: gym.Space, env_space: gym.Space) -> bool:
     """Whether an env's observation space fits a model's, channel-last images counting as their transpose."""
-    from sb3_aerr.memory.episodes import observation_parts
-
     model_parts, env_parts = observation_parts(model_space), observation_parts(env_space)
     if set(model_parts) != set(env_parts):
         return False
@@ -82,7 +82,10 @@ def load_checked(model_path: str, env_id: str, env_kwargs: dict[str, Any], devic
         spec = gym.spec(env_id)
     except gym.error.Error as error:
         raise UsageError(f"--env {env_id}: {error}") from None
-    env = gym.make(spec, **env_kwargs)
+    try:
+        env = gym.make(spec, **env_kwargs)
+    except Exception as error:  # e.g. a keyword argument the env does not take
+        raise UsageError(f"--env {env_id} with --env-kwargs {env_kwargs}: {type(error).__name__}: {error}") from None
     try:
         if not _spaces_match(model.policy.aerr.observation_space, env.observation_space):
             raise UsageError(
@@ -96,17 +99,61 @@ def load_checked(model_path: str, env_id: str, env_kwargs: dict[str, Any], devic
             )
     finally:
         env.close()
+    if not any(_is_image(part) for part in observation_parts(model.policy.aerr.observation_space).values()):
+        raise UsageError(
+            f"--model {model_path} observes no image ({model.policy.aerr.observation_space}): the memory figures "
+            "draw frames; for a vector memory use sb3_aerr.memory.recall_errors in Python"
+        )
     return model
 
 
+def _is_image(space: gym.Space) -> bool:
+    return isinstance(space, gym.spaces.Box) and space.dtype == np.uint8 and len(space.shape) == 3
+
+
+def _finite_or_none(value: Any) -> Any:
+    """``metrics.json`` as strict JSON: non-finite numbers (the current frame's PSNR is infinite) become null."""
+    if isinstance(value, dict):
+        return {key: _finite_or_none(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_none(item) for item in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if np.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.ndarray):
+        return _finite_or_none(value.tolist())
+    return value
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    """Record the episodes, write the figures and the metrics; returns the metrics."""
-    os.makedirs(args.out, exist_ok=True)
+    """
+    Record the episodes, write the figures and the metrics; returns the metrics. Everything is written into a
+    staging folder beside ``args.out`` and moved into it at the end, so a run that fails leaves ``args.out`` as
+    it was (no new files beside an earlier run's).
+    """
     start = time.perf_counter()
     env_kwargs = json.loads(args.env_kwargs) if args.env_kwargs else {}
     model = load_checked(args.model, args.env, env_kwargs, args.device)
     if args.buffer:  # the references (mean frame, random latents) come from the training buffer
-        model.load_replay_buffer(args.buffer)
+        try:
+            model.load_replay_buffer(args.buffer)
+        except Exception as error:
+            raise UsageError(f"--buffer {args.buffer}: not a loadable replay buffer ({type(error).__name__})") from None
+    out = os.path.abspath(args.out)
+    os.makedirs(os.path.dirname(out), exist_ok=True)
+    staging = tempfile.mkdtemp(prefix=f".{os.path.basename(out)}.", dir=os.path.dirname(out))
+    try:
+        metrics = _write_outputs(model, argparse.Namespace(**{**vars(args), "out": staging}), env_kwargs, start)
+        os.makedirs(out, exist_ok=True)
+        for name in sorted(os.listdir(staging)):
+            os.replace(os.path.join(staging, name), os.path.join(out, name))
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return metrics
+
+
+def _write_outputs(model: Any, args: argparse.Namespace, env_kwargs: dict[str, Any], start: float) -> dict[str, Any]:
     priors = model.policy.aerr.priors
     records = record_episodes(
         model,
@@ -154,7 +201,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         )
     if "forward" in priors:
         horizon = min(args.horizon, min(lengths) - 1)
-        imagined_table = imagine_errors(model, records, horizon)
+        imagined_table = imagine_errors(model, records, horizon, seed=args.seed)
         write_csv(imagined_table, os.path.join(args.out, "imagine_errors.csv"))
         metrics["imagine"] = imagined_table
         plot_imagine_errors(imagined_table).savefig(os.path.join(args.out, "imagine_errors.png"), dpi=100)
@@ -168,7 +215,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         free = imagine(model, None, horizon, n_samples=4, actions=actions, seed=args.seed)
         save_png(imagine_strip(free, scale=scale), os.path.join(args.out, "imagine_free.png"))
     if "associative" in priors:
-        metrics["associate"] = associate_errors(model, records, max_steps_back=min(16, args.max_steps_back))
+        metrics["associate"] = associate_errors(
+            model, records, max_steps_back=min(16, args.max_steps_back), seed=args.seed
+        )
         middle = records[0].length // 2
         query = image_part(records[0].observations)[middle]
         assoc = associate(model, query, n_samples=3, seed=args.seed)
@@ -183,32 +232,57 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         save_png(associate_figure(query, assoc, past, future, scale=scale, truth=truth), figure_path)
     metrics["seconds"] = time.perf_counter() - start
     with open(os.path.join(args.out, "metrics.json"), "w") as handle:
-        json.dump(metrics, handle, indent=1, default=float)
+        json.dump(_finite_or_none(metrics), handle, indent=1, allow_nan=False)
     return metrics
 
 
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """The module docstring as written, and each option's default."""
+
+
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=_HelpFormatter)
     parser.add_argument("--model", required=True, help="a saved AERR-SAC model (.zip)")
     parser.add_argument("--env", required=True, help="a registered env id, e.g. RoombaDock-v0")
     parser.add_argument(
         "--env-kwargs", default=None, help="JSON keyword arguments of gym.make, e.g. '{\"image_size\": 64}'"
     )
     parser.add_argument("--buffer", default=None, help="the model's saved replay buffer (.pkl), for the references")
-    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--episodes", type=int, default=20, help="episodes recorded")
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--policy", choices=("model", "scripted", "random"), default="model", help="who acts")
     parser.add_argument("--stochastic", action="store_true", help="sample the model's actions")
     parser.add_argument("--max-episode-steps", type=int, default=None, help="cut recorded episodes")
-    parser.add_argument("--max-steps-back", type=int, default=64)
+    parser.add_argument("--max-steps-back", type=int, default=64, help="steps back scored by the recall metrics")
     parser.add_argument("--horizon", type=int, default=16, help="steps imagined")
     parser.add_argument("--strips", type=int, default=2, help="episodes drawn as strips")
     parser.add_argument("--strip-steps", type=int, default=32, help="steps back drawn in a strip")
     parser.add_argument("--every", type=int, default=1, help="draw one step in EVERY")
     parser.add_argument("--scale", type=int, default=None, help="frame upscaling in strips (default: 2 below 48 px)")
-    parser.add_argument("--seed", type=int, default=1000)
-    parser.add_argument("--device", default="cpu")
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=1000,
+        help="env seed of the first episode (then +1 each; memory.fit trains on seeds 0, 1, ...: keep them apart), "
+        "and seed of the sampling",
+    )
+    parser.add_argument("--device", default="cpu", help="torch device")
     args = parser.parse_args(argv)
+    for flag, value, minimum in (
+        ("--episodes", args.episodes, 1),
+        ("--max-steps-back", args.max_steps_back, 0),
+        ("--max-episode-steps", args.max_episode_steps, 2),
+        ("--horizon", args.horizon, 1),
+        ("--strips", args.strips, 0),
+        ("--strip-steps", args.strip_steps, 0),
+        ("--every", args.every, 1),
+        ("--scale", args.scale, 1),
+        ("--seed", args.seed, 0),
+    ):
+        if value is not None and value < minimum:
+            parser.error(f"{flag} must be >= {minimum}, got {value}")
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        parser.error(f"--out {args.out} is a file, not a folder")
     if args.env_kwargs:
         try:
             if not isinstance(json.loads(args.env_kwargs), dict):

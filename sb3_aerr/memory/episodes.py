@@ -64,12 +64,20 @@ def aerr_policy(model: Any) -> AERRPolicy:
 
 @contextlib.contextmanager
 def seeded(seed: int | None) -> Iterator[None]:
-    """Run a block under a torch seed without disturbing the global RNG (``None``: no seeding)."""
+    """
+    Run a block under a torch seed without disturbing the global RNGs (``None``: no seeding): the CPU's and, where
+    CUDA is in use, each CUDA device's, which are saved and restored around the block. (``th.manual_seed``
+    alone would seed every CUDA device for good, so that training replayed the same noise after each memory log.)
+    """
     if seed is None:
         yield
         return
-    with th.random.fork_rng(devices=[]):
-        th.manual_seed(seed)
+    cuda = th.cuda.is_available() and th.cuda.is_initialized()
+    devices = list(range(th.cuda.device_count())) if cuda else []
+    with th.random.fork_rng(devices=devices):
+        th.random.default_generator.manual_seed(seed)
+        if cuda:
+            th.cuda.manual_seed_all(seed)
         yield
 
 

@@ -1,10 +1,11 @@
-"""
+r"""
 Train an AERR representation on controller data, for the memory tools' figures.
 
 The representation does not need SAC: AERR's loss alone trains it (SAC's losses never reach
 the encoder by default). This fills an AERR-SAC model's replay buffer with episodes of a
-controller (``envs.scripted``'s scripted docking controller, random actions, or the model's
-untrained actor), the encoder running at every step as when the agent acts, then runs
+controller (``envs.scripted``'s scripted docking controller, or uniform random actions; in
+Python, :func:`collect` takes any controller), the encoder running at every step as when the
+agent acts, then runs
 ``model.train`` for a wall-clock budget and saves the model (and its buffer).
 
     python -m sb3_aerr.memory.fit --env RoombaDock64-v0 --controller scripted --steps 20000 \
@@ -225,14 +226,35 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"--updates must be at least 1, got {args.updates}")
     if not args.minutes > 0:
         parser.error(f"--minutes must be positive, got {args.minutes}")
+    for flag, value in (("--steps", args.steps), ("--batch-size", args.batch_size)):
+        if value < 1:
+            parser.error(f"{flag} must be >= 1, got {value}")
+    if not (np.isfinite(args.action_noise) and args.action_noise >= 0):
+        parser.error(f"--action-noise must be a finite number >= 0, got {args.action_noise}")
+    if not (np.isfinite(args.learning_rate) and args.learning_rate > 0):
+        parser.error(f"--learning-rate must be a finite number > 0, got {args.learning_rate}")
+    if args.seed < 0:
+        parser.error(f"--seed must be >= 0, got {args.seed}")
+    for flag, path in (("--buffer", args.buffer), ("--resume", args.resume)):
+        if path and not os.path.isfile(path):
+            parser.error(f"{flag} {path}: no such file")
+    try:
+        extra = json.loads(args.policy_kwargs) if args.policy_kwargs else {}
+    except ValueError as error:
+        parser.error(f"--policy-kwargs is not JSON ({error})")
+    if not isinstance(extra, dict):
+        parser.error(f"--policy-kwargs must be a JSON object, got {args.policy_kwargs}")
     th.set_num_threads(1)
     import envs  # noqa: F401 - registers the env ids
     from envs.scripted import ScriptedDockingController
     from sb3_aerr.sac.policies import AERRPolicy
     from sb3_aerr.sac.sac import SAC
 
-    kwargs = {**SMALL_IMAGE_KWARGS, **(json.loads(args.policy_kwargs) if args.policy_kwargs else {})}
-    env = gym.make(args.env)
+    kwargs = {**SMALL_IMAGE_KWARGS, **extra}
+    try:
+        env = gym.make(args.env)
+    except gym.error.Error as error:
+        parser.error(f"--env {args.env}: {error}")
     if args.resume:  # go on training a saved model (its optimizer state included)
         model = SAC.load(args.resume, env=env, device="cpu")
     else:
