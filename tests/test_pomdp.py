@@ -363,6 +363,23 @@ def _tiny(sac_input: str) -> dict:
     return {"policy_kwargs": {"latent_dim": 4, "lags": (1, 2), "net_arch": [8], "sac_input": sac_input}}
 
 
+def test_a_variant_is_normalised_by_its_own_oracle(tmp_path: Path) -> None:
+    task, base = "Pendulum-P-v0", "Pendulum-v1"
+    runs = {(base, "sac_oracle"): -100.0, (base, "sac_oracle+zoo"): -50.0, (task, "aerr_sac"): -100.0}
+    runs[(task, "aerr_sac+zoo")] = -50.0
+    for (folder, name), value in runs.items():
+        rows = [dict(target=t, num_timesteps=t, mean_return=value, std_return=0.0, train_s=1.0) for t in (100, 200)]
+        (tmp_path / folder / name / "seed0").mkdir(parents=True)
+        bench.write_rows(tmp_path / folder / name / "seed0" / "evals.csv", rows, list(rows[0]))
+    bench.write_rows(tmp_path / task / "random.csv", [dict(episode=0, env_seed=0, length=200, **{"return": -1100.0})],
+                     ["episode", "env_seed", "length", "return"])  # fmt: skip
+    lines, finals = bench.task_table(task, tmp_path, 200, 100)
+    assert finals["aerr_sac"] == pytest.approx(1.0) and finals["aerr_sac+zoo"] == pytest.approx(1.0)
+    assert finals["sac_oracle+zoo"] == pytest.approx(1.0)  # not (-50 + 1100) / (-100 + 1100)
+    text = "\n".join(lines)
+    assert "mean over the `sac_oracle+zoo` seeds; seeds: 1 at 100, 1 at 200" in text
+
+
 def test_logged_scalars_reduce_a_max_by_max() -> None:
     scalars = bench.LoggerScalars()
     scalars.values["aerr/latent_norm"] = [1.0, 3.0]

@@ -38,7 +38,8 @@ whose replay buffer is missing or from another checkpoint is refused, naming the
 The returns of uniformly random actions (20 episodes, env seeds from 2000000) are cached in
 ``OUT/TASK/random.csv``. ``OUT/summary.md`` gets the normalised scores ``(R - R_random) /
 (R_oracle - R_random)`` at half and all of each task's budget (R: one seed's mean evaluation
-return; R_oracle: the mean over ``sac_oracle`` seeds at the same budget), each seed's score,
+return; R_oracle: the mean over ``sac_oracle`` seeds at the same budget, those of ``sac_oracle+TAG`` for a
+variant ``METHOD+TAG`` where they ran), each seed's score,
 env steps per second, AERR's scalars and pomdp-baselines' published figures for the same tasks;
 ``OUT/TASK.png`` the learning curves (thin: each seed; bold: mean over seeds).
 
@@ -612,15 +613,21 @@ def task_table(task: str, out: Path, steps: int, eval_freq: int) -> tuple[list[s
     spec = POMDP_TASKS[task]
     lines = [f"## {task}", "", f"Base `{spec.base_id}`, observed dimensions `{list(spec.indices)}`."]
     at = budgets(steps, eval_freq)
-    # The oracle's own runs, or a variant's where there are none (e.g. a run of every method with one --tag).
-    oracle_name = next((name for name in curves if name.partition("+")[0] == ORACLE), ORACLE)
-    oracle_seeds = curves.get(ORACLE, curves.get(oracle_name, {}))
-    oracle = {b: float(np.mean(list(returns_at(oracle_seeds, b).values()) or [math.nan])) for b in at}
-    lines.append(
-        f"R_random = {_fmt(random, 1)}; R_oracle = "
-        + ", ".join(f"{_fmt(oracle[b], 1)} at {b}" for b in at)
-        + f" steps (mean over the `{ORACLE if ORACLE in curves else oracle_name}` seeds)."
-    )
+    # Each run is normalised by the oracle of its own variant (sac_oracle+TAG for METHOD+TAG) where that ran,
+    # else by the plain oracle, else by the first variant's (e.g. a run of every method with one --tag).
+    used = {name: oracle_of(name, curves) for name in curves} or {ORACLE: ORACLE}
+    oracles = {
+        o: {b: float(np.mean(list(returns_at(curves.get(o, {}), b).values()) or [math.nan])) for b in at}
+        for o in dict.fromkeys(used.values())
+    }
+    for index, (o, values) in enumerate(oracles.items()):
+        counts = ", ".join(f"{len(returns_at(curves.get(o, {}), b))} at {b}" for b in at)
+        normalises = ", ".join(f"`{label(n)}`" for n, m in used.items() if m == o) or "-"
+        lines.append(
+            (f"R_random = {_fmt(random, 1)}; R_oracle = " if index == 0 else "R_oracle = ")
+            + ", ".join(f"{_fmt(values[b], 1)} at {b}" for b in at)
+            + f" steps (mean over the `{o}` seeds; seeds: {counts}), for {normalises}."
+        )
     finals: dict[str, float] = {}
     if not curves:
         return [*lines, "", "No runs yet.", *_published_lines(task), ""], finals
@@ -632,7 +639,7 @@ def task_table(task: str, out: Path, steps: int, eval_freq: int) -> tuple[list[s
     for name, seeds in curves.items():
         cells = [label(name)]
         for b in at:
-            scores = {s: normalised(r, random, oracle[b]) for s, r in returns_at(seeds, b).items()}
+            scores = {s: normalised(r, random, oracles[used[name]][b]) for s, r in returns_at(seeds, b).items()}
             mean = float(np.mean(list(scores.values()))) if scores else math.nan
             cells += [_fmt(mean), ", ".join(f"s{s} {_fmt(v)}" for s, v in scores.items()) or "-"]
             if b == at[-1]:
@@ -648,6 +655,17 @@ def task_table(task: str, out: Path, steps: int, eval_freq: int) -> tuple[list[s
     lines += _aerr_lines(curves, at[-1])
     lines += _published_lines(task)
     return [*lines, "", f"![{task}]({task}.png)", ""], finals
+
+
+def oracle_of(name: str, curves: Curves) -> str:
+    """The oracle run that normalises run ``name``: ``sac_oracle+TAG`` for ``METHOD+TAG`` where it ran, else
+    ``sac_oracle``, else the first oracle variant on disk."""
+    tag = name.partition("+")[2]
+    if tag and f"{ORACLE}+{tag}" in curves:
+        return f"{ORACLE}+{tag}"
+    if ORACLE in curves:
+        return ORACLE
+    return next((n for n in curves if n.partition("+")[0] == ORACLE), ORACLE)
 
 
 def _aerr_lines(curves: Curves, budget: int) -> list[str]:
