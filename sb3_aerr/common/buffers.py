@@ -53,8 +53,8 @@ class AERRReplayBuffer(ReplayBuffer):
         ablation that keeps the latents the agent acted on
     :param obs_lags: lags (a subset of ``lags``) at which samples also carry the past observations
         ``O_{t-k}``, the recall targets of ``AERRPolicy(obs_lags=...)``: the vector parts at every
-        such lag, and one frame of each image part a sample, at a lag drawn uniformly among those
-        stored in the same episode
+        such lag, and one frame of each image part a sample, drawn as ``recall_draw`` says among the
+        steps stored in the same episode
     :param recall_draw: how the past frame of image parts is drawn: ``"lags"``, at a lag of ``obs_lags``
         stored in the same episode; ``"steps"``, at any step back from 1 to the longest obs lag stored in the
         same episode (``AERRPolicy(recall_chain=...)``), uniformly. Samples carry the step back in

@@ -170,7 +170,8 @@ def aerr_loss(
     The AERR loss of a batch of single time steps, as named terms (each a scalar mean over the batch).
 
     Reconstruction terms are Gaussian negative log-likelihoods (:func:`gaussian_nll`: unit
-    variance, half the summed squared error, or a calibrated shared variance per part) for each
+    variance, half the summed squared error; a calibrated shared variance per part; or, with
+    ``"calibrated_dims"``, one calibrated variance per dimension of vector parts and lags) for each
     observation part, the previous action and each lag's latent, and the binary cross-entropy
     for ``first_t``. A lag whose target is unknown (overwritten in the replay buffer) is left out;
     a lag before the episode start has the target ``z_init = 0``.
@@ -189,8 +190,9 @@ def aerr_loss(
     :param obs_balance: exponent of :func:`intensity_balance_weights` for image parts (0: plain
         squared error); ``recon_obs`` is then the balanced term and ``recon_obs_plain`` the plain one
     :param likelihood: ``"unit"`` (the paper), ``"calibrated"`` or ``"calibrated_dims"`` variances, see
-        :func:`gaussian_nll`. With a calibrated likelihood, ``mse_obs``, ``mse_action`` and
-        ``mse_lags`` (the mean squared errors a dimension, the calibrated variances) are returned too
+        :func:`gaussian_nll`. Under a calibrated likelihood the mean squared errors a dimension (the
+        calibrated variances) are returned too: ``mse_obs``, ``mse_action``, ``mse_lags`` and, where those
+        terms ran, ``mse_reward``, ``mse_predict``, ``mse_recall`` and ``mse_recall_image``
     :param past_observations: the stored ``O_{t-k}`` for ``k`` in ``obs_lags`` ``[B, Lo, O]`` (zeros where
         unknown), when the model reconstructs them (``AERRModel(obs_lags=...)``)
     :param past_known: 1 where ``O_{t-k}`` is stored in the same episode ``[B, Lo]``
@@ -212,7 +214,8 @@ def aerr_loss(
         for each lag, ``recon_lags`` (their sum), with ``obs_lags`` ``recall_obs_<k>`` for each and
         ``recall_obs`` (their sum) for vector parts and ``recall_image`` (the image NLL of the drawn
         past frame, an estimate of the mean over the stored lags) for image parts, ``recon_reward``
-        and ``predict_obs`` where those heads ran, and ``kl_<prior>`` for each prior
+        and ``predict_obs`` where those heads ran, ``recon_obs_plain`` with ``obs_balance``, the ``mse_*``
+        terms of a calibrated likelihood, and ``kl_<prior>`` for each prior
     """
     decoded = forward.decoded
     batch = prev_actions.shape[0]
@@ -265,8 +268,9 @@ def aerr_loss(
             nll = gaussian_nll(frame_error, _image_likelihood(likelihood), past_images_known)
             terms["recall_image"] = terms["recall_image"] + nll.mean()
             recall_image_mse = recall_image_mse + _known_mean(
-                frame_error.flatten(1).unsqueeze(1), past_images_known.view(-1, 1)
-            )  # [n, 1, CHW] over the drawn frames
+                frame_error.flatten(1).unsqueeze(1),
+                past_images_known.view(-1, 1),  # [n, 1, CHW], [n, 1]
+            )  # mean over the drawn frames
     reward_error = None
     if forward.rewards is not None:
         if rewards is None:

@@ -248,7 +248,7 @@ class AERRCnnExtractor(BaseFeaturesExtractor):
         if height < 1 or width < 1:
             raise ValueError(
                 f"image {observation_space.shape} is too small for AERRCnnExtractor's layers {spec} "
-                "(the default layers need at least 36 px a side)"
+                "(the default PATCH_LAYERS need at least 16 px a side)"
             )
         self.cnn = nn.Sequential(*layers, nn.Flatten())
         self.linear = nn.Sequential(nn.Linear(in_channels * height * width, features_dim), nn.ReLU())
@@ -888,9 +888,8 @@ class AERRModel(nn.Module):
                 if self.recall_chain == "both"
                 else th.full_like(index, self.recall_chain == "jump", dtype=th.bool)
             )
-            recalled_images = self.decode_images(
-                self.recall_chain_latents(latents[:n], recall_steps, jump)
-            )  # Z_{t-s} [n, D]
+            past_latents = self.recall_chain_latents(latents[:n], recall_steps, jump)  # Z_{t-s} [n, D]
+            recalled_images = self.decode_images(past_latents)  # means of O_{t-s}, [n, C, H, W] by key
         elif chained and recall_lags is not None:
             raise ValueError(
                 f"recall_chain={self.recall_chain!r} recalls O_{{t-s}} by its step back: pass recall_steps"
@@ -906,7 +905,7 @@ class AERRModel(nn.Module):
             rewards = self.reward_head(th.cat(reward_inputs, dim=1))  # [B, 1]
         if actions is not None and self.predict_next:
             ones = th.ones_like(latents[:, :1])
-            next_latents = self.forward_prior(latents, ones, actions).mean  # Z_{t+1} ~ p(. | Z_t, A_t) [B, D]
+            next_latents = self.forward_prior(latents, ones, actions).mean  # mean of p(Z_{t+1} | Z_t, A_t) [B, D]
             predicted = self.decode_vectors(next_latents)
         return AERRForward(parts, features, posterior, latents, decoded, priors, recalled_images, rewards, predicted)
 

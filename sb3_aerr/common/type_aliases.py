@@ -109,7 +109,8 @@ class AERRForward(NamedTuple):
     latents: th.Tensor  # Z_t ~ q, reparameterised [B, D]
     decoded: AERRDecoded  # p(X_t, C_t | Z_t)
     priors: dict[str, DiagGaussian]  # each enabled learned prior; "unconditional" is N(0, I) and absent here
-    # mean of O_{t-k} for image parts, decoded from the lag head's Z_{t-k}, k drawn per sample [B, C, H, W]
+    # mean of O_{t-k} (or O_{t-s} with recall_chain) for image parts, decoded from the lag head's Z_{t-k} (or the
+    # chain's Z_{t-s}), drawn per sample [n, C, H, W]
     recalled_images: dict[str, th.Tensor] | None = None
     # with the actions A_t given (AERRModel.forward(actions=...)) and the heads enabled:
     rewards: th.Tensor | None = None  # mean of p(R_t | Z_t, A_t), or of p(R_t | Z_t, O_t, A_t) [B, 1]

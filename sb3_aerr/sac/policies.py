@@ -361,7 +361,8 @@ class AERRPolicy(SACPolicy):
         codes, whose precision the loss can trade away; these targets are data (replay, no BPTT).
         Vector parts: a recall head, every such lag. Image parts: the image decoder draws ``O_{t-k}``
         from the lag head's ``Z_{t-k}`` (the path that recall takes), one lag a sample drawn among those
-        stored in the episode, so one extra decoder pass an update. ``None``: by space (:func:`space_defaults`)
+        stored in the episode (with ``recall_chain``, a step back reached by its chain of hops), so one extra
+        decoder pass an update. ``None``: by space (:func:`space_defaults`)
     :param recall_loss_weight: Weight of each ``O_{t-k}`` term of ``obs_lags`` (and of the past-frame term)
     :param conv_layers: ``[kernel, stride]`` or ``[kernel, stride, padding]`` of each conv layer of
         the image trunk (:class:`~sb3_aerr.common.torch_layers.AERRCnnExtractor`), mirrored by the
@@ -617,7 +618,7 @@ class AERRPolicy(SACPolicy):
         self.critic_space = self.sac_space if self.critic_input == sac_input else input_space(self.critic_input)
         optimizer_kwargs = dict(optimizer_kwargs or {})
         if optimizer_class in (th.optim.Adam, th.optim.AdamW) and not {"fused", "foreach"} & set(optimizer_kwargs):
-            # The fused kernel is 5-7x faster than the default on CPU (11M parameters: 22 ms vs 167 ms).
+            # The fused kernel is about 7.6x faster than the default on CPU (11M parameters: 22 ms vs 167 ms).
             optimizer_kwargs["fused"] = True
         # SAC's actor is built on sac_space, its critics on critic_space (make_critic): the latent, beside the
         # features and the recall (sac_input, critic_input).
@@ -919,12 +920,16 @@ class AERRPolicy(SACPolicy):
         return ContinuousCritic(**critic_kwargs).to(self.device)
 
     def actor_input_from_latent(self, latents: th.Tensor) -> th.Tensor:
-        """:meth:`actor_input` for a latent alone (imagination), with the features of its decoded ``O_t``."""
+        """
+        :meth:`actor_input` for a latent alone (imagination): the trunk features of its decoded ``O_t`` where the
+        actor reads them (``READS_OBS``), its decoded recall where it reads that.
+        """
         if self.sac_input == "latent":
             return latents
         decoded = self.aerr.decode(latents)
         recalled = None if decoded.past_observations is None else decoded.past_observations.detach().flatten(1)
-        return self.actor_input(latents, self.aerr.extract_features(decoded.observations), recalled)
+        features = self.aerr.extract_features(decoded.observations) if self.sac_input in READS_OBS else None
+        return self.actor_input(latents, features, recalled)
 
     def advance_memory(self, memory: AERRMemory, latents: np.ndarray, scaled_actions: np.ndarray) -> AERRMemory:
         """The memory after acting: ``mu_t`` pushed onto the history, ``A_t`` (scaled) as the previous action."""

@@ -85,8 +85,8 @@ SPACE_DEFAULT_KEYS: tuple[str, ...] = (
 # 3: all but posterior_norm, which was "none" (policies.PRE_FORMAT4_DEFAULTS);
 # 2: all but the warm-up, which was 0 (policies.PRE_FORMAT3_DEFAULTS);
 # 1: all but those two, which were 0 (policies.PRE_FORMAT2_DEFAULTS);
-# 0: before, when an image model's missing settings meant the defaults of then
-# (policies.LEGACY_IMAGE_DEFAULTS).
+# 0: before, when a model's missing settings meant the defaults of then
+# (policies.LEGACY_IMAGE_DEFAULTS and LEGACY_VECTOR_DEFAULTS, through space_defaults(legacy=True)).
 AERR_SAVE_FORMAT = 6
 
 
@@ -116,6 +116,13 @@ class SAC(SB3SAC):
     them, every ``train_freq``. So ``train_freq=2, early_train_freq=1, early_steps=25_000`` makes
     one update per environment step while the agent starts learning, and one every two steps after.
     Off by default (``early_steps=0``); each of the two needs the other.
+
+    :param policy: the policy: ``"AERRPolicy"`` (or the class), or any of SB3's SAC policies
+    :param env: the environment (an instance or a registered id)
+    :param early_train_freq: train every this many env steps during the first ``early_steps`` (None: no early phase)
+    :param early_steps: env steps of the early phase
+    :param args: SB3 ``SAC``'s positional arguments
+    :param kwargs: SB3 ``SAC``'s keyword arguments (``n_steps`` included)
 
     Papers: "Auto-Encoding Recurrent Representations" (AERR) and Haarnoja et al., 2018 (SAC,
     https://arxiv.org/abs/1801.01290).
@@ -149,7 +156,7 @@ class SAC(SB3SAC):
         early_steps: int = 0,
         _init_setup_model: bool = True,
         **kwargs: Any,
-    ):
+    ) -> None:
         if early_train_freq is not None:
             early_train_freq = check_count("early_train_freq", early_train_freq, minimum=1)
         early_steps = check_count("early_steps", early_steps)
@@ -223,15 +230,17 @@ class SAC(SB3SAC):
                 "recall_draw": "lags" if kwargs["recall_chain"] == "none" else "steps",
             }
             for key, value in buffer_kwargs.items():
-                given = self.replay_buffer_kwargs.get(key, value)
-                if tuple(np.atleast_1d(given)) != tuple(np.atleast_1d(value)):
-                    raise ValueError(f"replay_buffer_kwargs[{key!r}]={given!r} differs from the policy's {value!r}")
+                given_value = self.replay_buffer_kwargs.get(key, value)
+                if tuple(np.atleast_1d(given_value)) != tuple(np.atleast_1d(value)):
+                    raise ValueError(
+                        f"replay_buffer_kwargs[{key!r}]={given_value!r} differs from the policy's {value!r}"
+                    )
             # n-step returns (SB3's n_steps): the buffer computes (and checks) them, with the algorithm's gamma.
             for key, value in (("n_steps", self.n_steps), ("gamma", self.gamma)):
-                given = self.replay_buffer_kwargs.get(key, value)
-                if given != value:
+                given_value = self.replay_buffer_kwargs.get(key, value)
+                if given_value != value:
                     raise ValueError(
-                        f"replay_buffer_kwargs[{key!r}]={given!r} differs from the algorithm's {key}={value!r}"
+                        f"replay_buffer_kwargs[{key!r}]={given_value!r} differs from the algorithm's {key}={value!r}"
                     )
                 buffer_kwargs[key] = value
             self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, **buffer_kwargs}
@@ -572,7 +581,11 @@ class SAC(SB3SAC):
 
     @staticmethod
     def _check_finite(terms: dict[str, th.Tensor]) -> None:
-        """Stop training, before any optimizer step or buffer write, on a non-finite loss term."""
+        """
+        Stop training on a non-finite loss term, before the optimizers it feeds step and before the buffer is
+        written (the entropy coefficient, updated first as in SB3, has stepped by the time the AERR and critic terms
+        are checked, and those by the time the actor's is).
+        """
         if bool(th.isfinite(th.stack([value.detach().float().reshape(()) for value in terms.values()])).all()):
             return  # one host sync for all the terms
         for name, value in terms.items():
