@@ -722,7 +722,16 @@ class AERRModel(nn.Module):
         context: th.Tensor,
         context_mask: th.Tensor,
     ) -> DiagGaussian:
-        """``q(Z_t | X_t, C_t)``; absent context latents are zeroed (``z_init``) and flagged."""
+        """
+        ``q(Z_t | X_t, C_t)``; absent context latents are zeroed (``z_init``) and flagged.
+
+        :param features: trunk features of ``O_t`` ``[B, F]``
+        :param prev_actions: ``A_{t-1}``, scaled to [-1, 1] ``[B, A]``
+        :param firsts: ``first_t``, 1 at an episode's first step ``[B, 1]``
+        :param context: the stored latents ``Z_{t-k}`` at each lag ``[B, L, D]``
+        :param context_mask: 1 where ``Z_{t-k}`` is in the episode ``[B, L]``
+        :return: the diagonal Gaussian ``q``
+        """
         return self.posterior(self._posterior_inputs(features, prev_actions, firsts, context, context_mask))
 
     def posterior_mean_from_features(
@@ -758,7 +767,16 @@ class AERRModel(nn.Module):
         context: th.Tensor,
         context_mask: th.Tensor,
     ) -> DiagGaussian:
-        """``q(Z_t | X_t, C_t)`` from raw observations."""
+        """
+        ``q(Z_t | X_t, C_t)`` from raw observations: :meth:`posterior_from_features` of their trunk features.
+
+        :param observations: the raw observations, as tensors by part (uint8 images)
+        :param prev_actions: ``A_{t-1}``, scaled to [-1, 1] ``[B, A]``
+        :param firsts: ``first_t`` ``[B, 1]``
+        :param context: the stored latents ``Z_{t-k}`` at each lag ``[B, L, D]``
+        :param context_mask: 1 where ``Z_{t-k}`` is in the episode ``[B, L]``
+        :return: the diagonal Gaussian ``q``
+        """
         features = self.extract_features(self.preprocess(observations))
         return self.posterior_from_features(features, prev_actions, firsts, context, context_mask)
 
@@ -826,7 +844,15 @@ class AERRModel(nn.Module):
         return mean + self.decoder_skips[name](latents) if name in self.decoder_skips else mean
 
     def forward_prior(self, prev_latents: th.Tensor, prev_mask: th.Tensor, prev_actions: th.Tensor) -> DiagGaussian:
-        """``p(Z_t | Z_{t-1}, A_{t-1})`` (or ``p(Z_t | Z_{t-1})``); ``prev_mask`` is 0 at an episode start."""
+        """
+        ``p(Z_t | Z_{t-1}, A_{t-1})`` (or ``p(Z_t | Z_{t-1})`` without ``forward_uses_action``).
+
+        :param prev_latents: ``Z_{t-1}`` ``[B, D]``
+        :param prev_mask: 0 at an episode start (``Z_{t-1}`` absent), else 1 ``[B, 1]`` or ``[B]``
+        :param prev_actions: ``A_{t-1}`` ``[B, A]`` (read only with ``forward_uses_action``)
+        :return: the diagonal Gaussian prior
+        :raises ValueError: the model has no forward prior
+        """
         if "forward" not in self.priors:
             raise ValueError(f"this model has no forward prior (priors={self.priors}); enable 'forward' to imagine")
         prev_mask = prev_mask.view(-1, 1)

@@ -218,6 +218,13 @@ def resolve_lags(
     ``latent_dim``, ``lags`` and ``obs_lags`` as AERRPolicy uses them: ``None`` takes the space's
     default, ``obs_lags="lags"`` means every lag; each is checked.
 
+    :param observation_space: the env's observation space (its kind sets the defaults)
+    :param latent_dim: the latent's size, or ``None``
+    :param lags: the context lags, or ``None``
+    :param obs_lags: the recall lags, ``"lags"`` or ``None``
+    :param priors: the enabled priors (checked with the lags)
+    :param normalize_images: whether images are scaled to [0, 1] (SB3's ``normalize_images``)
+    :return: ``(latent_dim, lags, obs_lags)``
     :raises ValueError: naming the bad setting
     """
     defaults = space_defaults(observation_space, normalize_images)
@@ -239,7 +246,14 @@ READS_RECALL: tuple[str, ...] = ("latent_recall", "latent_past")
 
 
 def resolve_betas(beta: float | Mapping[str, float], priors: Sequence[str]) -> dict[str, float]:
-    """KL weight of each enabled prior, from one number or a dict by prior name."""
+    """
+    KL weight of each enabled prior, from one number or a dict by prior name.
+
+    :param beta: one weight for every prior, or a dict naming every enabled prior
+    :param priors: the enabled priors
+    :return: the weight of each, by name
+    :raises ValueError: a negative or non-finite weight, or a dict naming other priors or leaving one out
+    """
     if isinstance(beta, Mapping):
         unknown = set(beta) - set(priors)
         if unknown:
@@ -813,7 +827,11 @@ class AERRPolicy(SACPolicy):
         return super()._apply(fn, *args, **kwargs)
 
     def initial_memory(self, n_envs: int) -> AERRMemory:
-        """The memory before the first step of an episode, for ``n_envs`` environments."""
+        """
+        The memory before the first step of an episode: zero latents and previous actions, step 0.
+
+        :param n_envs: the number of environments
+        """
         action_dim = int(np.prod(self.action_space.shape))  # type: ignore[arg-type]
         return AERRMemory(
             latents=np.zeros((n_envs, self.history_length, self.latent_dim), dtype=np.float32),
