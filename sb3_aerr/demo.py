@@ -25,6 +25,7 @@ import os
 import time
 
 from sb3_aerr import play, train
+from sb3_aerr.common.cli import require_at_least
 from sb3_aerr.memory import __main__ as memory_cli
 
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -74,9 +75,10 @@ def main(argv: list[str] | None = None) -> None:
             print(f"no shipped agent at {DEFAULT_AGENT}: the demo trains and shows its own run only")
     elif args.agent and not os.path.isfile(args.agent):
         parser.error(f"--agent {args.agent}: no such file (pass --agent '' to skip the trained agent)")
-    for flag, value in (("--steps", args.steps), ("--episodes", args.episodes), ("--agent-rooms", args.agent_rooms)):
-        if value < 1:  # rl_zoo3 reads -n 0 as "the config's n_timesteps"
-            parser.error(f"{flag} must be >= 1, got {value}")
+    # --steps: rl_zoo3 reads -n 0 as "the config's n_timesteps"
+    require_at_least(
+        parser, ("--steps", args.steps, 1), ("--episodes", args.episodes, 1), ("--agent-rooms", args.agent_rooms, 1)
+    )
     if args.seed < 0 or args.agent_seed < 0:
         parser.error(f"--seed and --agent-seed must be >= 0, got {args.seed} and {args.agent_seed}")
     if not os.path.isfile(args.config):

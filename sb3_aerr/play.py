@@ -35,7 +35,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv, VecFrameStack, VecTransposeImage
 
-from sb3_aerr.common.cli import UsageError, load_sac
+from sb3_aerr.common.cli import UsageError, load_sac, require_at_least
 
 ENV_ID = "RoombaDock-v0"
 
@@ -223,10 +223,7 @@ def main(argv: list[str] | None = None) -> PlayResult:
         parser.error(f"--rooms must be >= 1, got {args.rooms}")
     if args.video_rooms < 0 or ((args.video or args.strip) and args.video_rooms < 1):
         parser.error(f"--video-rooms must be >= 1 with --video or --strip, got {args.video_rooms}")
-    if args.seed < 0:
-        parser.error(f"--seed must be >= 0, got {args.seed}")
-    if args.render_size < 16:
-        parser.error(f"--render-size must be >= 16, got {args.render_size}")
+    require_at_least(parser, ("--seed", args.seed, 0), ("--render-size", args.render_size, 16))
     if args.video and os.path.splitext(args.video)[1].lower() not in (".gif", ".mp4"):
         parser.error(f"--video {args.video}: the suffix must be .gif or .mp4")
     if args.strip and os.path.splitext(args.strip)[1].lower() != ".png":

@@ -111,13 +111,18 @@ def saved_models(tmp_path_factory):
     return folder
 
 
-def memory_cli_error(capsys, argv: list[str]) -> str:
+def cli_error(capsys, main, argv: list[str]) -> str:
+    """The last line a command-line ``main`` prints when it refuses ``argv`` (exit code 2, no traceback)."""
     with pytest.raises(SystemExit) as exit_info:
-        memory_main(argv)
+        main(argv)
     assert exit_info.value.code == 2
     err = capsys.readouterr().err.strip()
     assert "Traceback" not in err
     return err.splitlines()[-1]
+
+
+def memory_cli_error(capsys, argv: list[str]) -> str:
+    return cli_error(capsys, memory_main, argv)
 
 
 @pytest.mark.parametrize(
@@ -209,7 +214,4 @@ def test_train_cli_reports_a_bad_config_in_one_line(tmp_path):
 def test_fit_cli_refuses_bad_arguments(capsys, tmp_path, argv, expected):
     from sb3_aerr.memory.fit import main as fit_main
 
-    with pytest.raises(SystemExit) as exit_info:
-        fit_main([*argv, "--out", str(tmp_path / "m.zip")])
-    assert exit_info.value.code == 2
-    assert expected in capsys.readouterr().err
+    assert expected in cli_error(capsys, fit_main, [*argv, "--out", str(tmp_path / "m.zip")])

@@ -10,7 +10,7 @@ from sb3_aerr import SAC, AERRPolicy
 from sb3_aerr.play import RenderRecorder, UsageError, camera_of, load_agent, main, play
 from sb3_aerr.sac.baseline import SharedCnnSACPolicy
 from tests.test_baseline import TINY as TINY_CNN
-from tests.test_cli_errors import TINY
+from tests.test_cli_errors import TINY, cli_error
 
 
 class CountdownEnv(gym.Env):
@@ -132,18 +132,14 @@ def test_play_refuses_bad_counts(aerr_agent, capsys):
     ],
 )
 def test_play_refuses_bad_arguments_before_playing(aerr_agent, capsys, extra, expected):
-    with pytest.raises(SystemExit) as exit_info:
-        main(["--model", aerr_agent, *extra])
-    assert exit_info.value.code == 2 and expected in capsys.readouterr().err
+    assert expected in cli_error(capsys, main, ["--model", aerr_agent, *extra])
 
 
 @pytest.mark.parametrize("flag", ["--steps", "--episodes"])
 def test_demo_refuses_counts_below_one_before_training(tmp_path, capsys, flag):
     from sb3_aerr.demo import main as demo_main
 
-    with pytest.raises(SystemExit) as exit_info:
-        demo_main(["--out", str(tmp_path), "--agent", "", flag, "0"])
-    assert exit_info.value.code == 2 and f"{flag} must be >= 1" in capsys.readouterr().err
+    assert f"{flag} must be >= 1" in cli_error(capsys, demo_main, ["--out", str(tmp_path), "--agent", "", flag, "0"])
     assert not any(tmp_path.iterdir())
 
 

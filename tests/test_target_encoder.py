@@ -111,5 +111,6 @@ def test_running_statistics_are_copied_to_the_target():
     policy.aerr.trunk.add_module("stats", nn.BatchNorm1d(3))
     policy.target_encoder["trunk"].add_module("stats", nn.BatchNorm1d(3))
     policy.aerr.trunk.stats.running_mean.fill_(2.0)
+    model.encoder_stats = policy.encoder_running_stats()  # paired at set-up, as a custom trunk's would be
     model.learn(110)  # updates from step 100
     th.testing.assert_close(policy.target_encoder["trunk"].stats.running_mean, th.full((3,), 2.0))

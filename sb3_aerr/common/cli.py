@@ -1,9 +1,20 @@
 """What the command-line tools share: their one-line usage errors and loading a saved SAC model."""
 
+import argparse
 import os
 from typing import Any
 
-__all__ = ["UsageError", "load_sac"]
+__all__ = ["UsageError", "load_sac", "require_at_least"]
+
+
+def require_at_least(parser: argparse.ArgumentParser, *checks: tuple[str, float | None, float]) -> None:
+    """
+    ``parser.error`` (one line, exit code 2) for the first ``(flag, value, minimum)`` whose value is below its
+    minimum; a ``None`` value (an option not given) passes.
+    """
+    for flag, value, minimum in checks:
+        if value is not None and value < minimum:
+            parser.error(f"{flag} must be >= {minimum}, got {value}")
 
 
 class UsageError(Exception):

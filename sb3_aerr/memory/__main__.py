@@ -27,8 +27,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
+from stable_baselines3.common.preprocessing import is_image_space
 
-from sb3_aerr.common.cli import UsageError, load_sac
+from sb3_aerr.common.cli import UsageError, load_sac, require_at_least
 from sb3_aerr.memory.associate import associate
 from sb3_aerr.memory.callbacks import named_controller
 from sb3_aerr.memory.episodes import observation_parts, record_episodes
@@ -99,16 +100,13 @@ def load_checked(model_path: str, env_id: str, env_kwargs: dict[str, Any], devic
             )
     finally:
         env.close()
-    if not any(_is_image(part) for part in observation_parts(model.policy.aerr.observation_space).values()):
+    parts = observation_parts(model.policy.aerr.observation_space).values()
+    if not any(isinstance(part, gym.spaces.Box) and is_image_space(part, check_channels=False) for part in parts):
         raise UsageError(
             f"--model {model_path} observes no image ({model.policy.aerr.observation_space}): the memory figures "
             "draw frames; for a vector memory use sb3_aerr.memory.recall_errors in Python"
         )
     return model
-
-
-def _is_image(space: gym.Space) -> bool:
-    return isinstance(space, gym.spaces.Box) and space.dtype == np.uint8 and len(space.shape) == 3
 
 
 def _finite_or_none(value: Any) -> Any:
@@ -268,7 +266,8 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--device", default="cpu", help="torch device")
     args = parser.parse_args(argv)
-    for flag, value, minimum in (
+    require_at_least(
+        parser,
         ("--episodes", args.episodes, 1),
         ("--max-steps-back", args.max_steps_back, 0),
         ("--max-episode-steps", args.max_episode_steps, 2),
@@ -278,9 +277,7 @@ def main(argv: list[str] | None = None) -> None:
         ("--every", args.every, 1),
         ("--scale", args.scale, 1),
         ("--seed", args.seed, 0),
-    ):
-        if value is not None and value < minimum:
-            parser.error(f"{flag} must be >= {minimum}, got {value}")
+    )
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         parser.error(f"--out {args.out} is a file, not a folder")
     if args.env_kwargs:

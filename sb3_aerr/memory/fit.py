@@ -23,6 +23,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.logger import configure
 
+from sb3_aerr.common.cli import require_at_least
 from sb3_aerr.memory.episodes import Controller, aerr_policy, as_model_obs, parts_to_tensor, seeded
 
 # A CPU-sized configuration for 64 px images (the paper's is 512-d with 32-64 filters); the
@@ -226,15 +227,11 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"--updates must be at least 1, got {args.updates}")
     if not args.minutes > 0:
         parser.error(f"--minutes must be positive, got {args.minutes}")
-    for flag, value in (("--steps", args.steps), ("--batch-size", args.batch_size)):
-        if value < 1:
-            parser.error(f"{flag} must be >= 1, got {value}")
+    require_at_least(parser, ("--steps", args.steps, 1), ("--batch-size", args.batch_size, 1), ("--seed", args.seed, 0))
     if not (np.isfinite(args.action_noise) and args.action_noise >= 0):
         parser.error(f"--action-noise must be a finite number >= 0, got {args.action_noise}")
     if not (np.isfinite(args.learning_rate) and args.learning_rate > 0):
         parser.error(f"--learning-rate must be a finite number > 0, got {args.learning_rate}")
-    if args.seed < 0:
-        parser.error(f"--seed must be >= 0, got {args.seed}")
     for flag, path in (("--buffer", args.buffer), ("--resume", args.resume)):
         if path and not os.path.isfile(path):
             parser.error(f"{flag} {path}: no such file")

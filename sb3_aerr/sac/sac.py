@@ -249,6 +249,12 @@ class SAC(SB3SAC):
                 warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored", category=UserWarning)
             super()._setup_model()
         self._rollout_memory: AERRMemory | None = None
+        # The target encoder's running statistics, paired once as SB3 pairs the critic's (batch_norm_stats).
+        self.encoder_stats: tuple[list[th.Tensor], list[th.Tensor]] = (
+            self.policy.encoder_running_stats()
+            if self.uses_aerr and self.policy.target_encoder is not None
+            else ([], [])
+        )
 
     def _setup_learn(
         self,
@@ -287,7 +293,7 @@ class SAC(SB3SAC):
             self._last_obs = None  # the next learn() resets the envs, the acting memory and the buffer's episodes
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_rollout_memory"]
+        return [*super()._excluded_save_params(), "_rollout_memory", "encoder_stats"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, variables = super()._get_torch_save_params()
@@ -507,7 +513,7 @@ class SAC(SB3SAC):
                         policy.target_encoder.parameters(),
                         policy.target_encoder_tau,
                     )
-                    polyak_update(*policy.encoder_running_stats(), 1.0)  # copied, as SB3 does the critic's
+                    polyak_update(*self.encoder_stats, 1.0)  # copied, as SB3 does the critic's
 
             # 4. Refresh: the buffer gets the recomputed mu_t at t and mu_s at the bootstrap step s.
             self.replay_buffer.update_latents(data, latents.detach().cpu().numpy(), next_latents.cpu().numpy())
