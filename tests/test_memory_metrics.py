@@ -127,6 +127,9 @@ def test_callback_logs_strips_and_scalars(trained, tmp_path):
     assert "memory/imagine_mse_3" in values and "memory/last_frame_mse_1" in values
     trained.logger.dump(0)
     assert any(name.startswith("events.out.tfevents") for name in os.listdir(tmp_path))
+    env = callback.eval_env
+    callback.on_training_end()
+    assert callback.eval_env is env  # an env passed in is its owner's to close
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     events = EventAccumulator(str(tmp_path))
@@ -161,7 +164,8 @@ def test_cli_writes_figures_and_metrics(trained, tmp_path):
     assert header.startswith("steps_back,n,mse,psnr,mse_mean_frame")
 
 
-def test_callback_copies_the_training_env_and_logs_at_the_end(tmp_path):
+def test_callback_copies_the_training_env_and_logs_at_the_end(tmp_path, monkeypatch):
+    from sb3_aerr.memory import callbacks as memory_callbacks
     from tests.test_settings import TINY_IMAGE
 
     model = SAC(
@@ -178,8 +182,21 @@ def test_callback_copies_the_training_env_and_logs_at_the_end(tmp_path):
     callback = MemoryLogCallback(
         every_n_steps=1000, n_episodes=1, max_steps_back=4, horizon=2, controller="scripted", max_episode_steps=12
     )
+    made: list[gym.Env] = []
+    original_make = gym.make
+
+    def make(*args, **kwargs):
+        made.append(original_make(*args, **kwargs))
+        return made[-1]
+
+    monkeypatch.setattr(memory_callbacks.gym, "make", make)
     model.learn(30, callback=callback)
-    assert callback.eval_env is not None and callback.eval_env.observation_space.shape == (36, 36, 1)  # the kwargs
+    assert len(made) == 1 and made[0].observation_space.shape == (36, 36, 1)  # the kwargs
+    assert callback.eval_env is None  # the env it made is closed at the end of training
+    with pytest.raises(RuntimeError, match="closed"):
+        made[0].reset()
+    model.learn(10, callback=callback, reset_num_timesteps=False)  # made again
+    assert len(made) == 2 and callback.eval_env is None
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     events = EventAccumulator(str(tmp_path))

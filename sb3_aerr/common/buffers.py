@@ -185,6 +185,14 @@ class AERRReplayBuffer(ReplayBuffer):
         """
         Store one step of every env. ``next_obs`` is kept only where the episode ends (it is
         then the terminal observation); elsewhere the next add stores it as ``O_{t+1}``.
+
+        :param obs: ``O_t`` of every env, [n_envs, *obs_shape] (a dict of such arrays for a Dict space)
+        :param next_obs: ``O_{t+1}`` of every env, as SB3 passes it (the terminal observation where
+            the episode ended)
+        :param action: ``A_t`` of every env, [n_envs, action_dim]
+        :param reward: ``R_{t+1}``, [n_envs]
+        :param done: whether the episode ended at this step (terminated or truncated), [n_envs]
+        :param infos: the envs' infos; ``"TimeLimit.truncated"`` tells a truncation from a termination
         """
         if self._staged_latents is None:
             raise RuntimeError("AERRReplayBuffer.add needs the step's latents: call stage_latents() first")
@@ -435,7 +443,17 @@ class AERRReplayBuffer(ReplayBuffer):
         return self._join(parts)
 
     def get_steps(self, rows: np.ndarray, envs: np.ndarray, env: VecNormalize | None = None) -> AERRReplayBufferSamples:
-        """The samples of given steps (rows and env columns), each with a known successor."""
+        """
+        The samples of given steps (rows and env columns), each with a known successor: the step's
+        observation, action and reward, its stored context (the latents ``Z_{t-k}`` at the lags,
+        with masks of the ones inside the episode), the next step's and the n-step bootstrap step's
+        contexts for the TD target, and the past observations the recall terms draw.
+
+        :param rows: buffer rows of the steps, [B]
+        :param envs: env columns of the steps, [B]
+        :param env: a ``VecNormalize`` whose statistics normalise observations and rewards, or ``None``
+        :return: the samples, whose ``positions`` and ``env_indices`` are where refreshed latents go back
+        """
         rows, envs = np.asarray(rows, dtype=np.int64), np.asarray(envs, dtype=np.int64)
         if not np.all(self._has_successor(rows, envs)):
             raise ValueError("some requested steps have no stored successor")

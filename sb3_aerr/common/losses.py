@@ -140,6 +140,64 @@ def _known_mean(squared_error: th.Tensor, known: th.Tensor) -> th.Tensor:
     return (squared_error.detach() * known.unsqueeze(-1)).sum() / n_known
 
 
+def _observation_nll(
+    targets: Mapping[str, th.Tensor],
+    reconstructions: Mapping[str, th.Tensor],
+    likelihood: Likelihood,
+    obs_balance: float,
+) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    """
+    The observation term of :func:`aerr_loss`, summed over the parts.
+
+    :param targets: the preprocessed ``O_t`` by part (images [B, C, H, W] on the decoder's scale)
+    :param reconstructions: the decoder's means by part (vector parts flattened, [B, O])
+    :param likelihood: as in :func:`aerr_loss` (an image part gets one shared variance)
+    :param obs_balance: exponent of :func:`intensity_balance_weights` for image parts (0: none)
+    :return: the (balanced) NLL, the plain NLL and the mean squared error, each a batch mean
+    """
+    device = next(iter(targets.values())).device
+    recon_obs, recon_obs_plain, mse_obs = (th.zeros((), device=device) for _ in range(3))
+    for key, target in targets.items():
+        if target.dim() != 4:  # a vector part: the head gives it flattened (a Box of shape (2, n) is 2n numbers)
+            target = target.reshape(target.shape[0], -1)
+        squared_error = (reconstructions[key] - target.float()).pow(2)
+        part_likelihood = _image_likelihood(likelihood) if target.dim() == 4 else likelihood
+        plain = gaussian_nll(squared_error, part_likelihood).mean()
+        recon_obs_plain = recon_obs_plain + plain
+        mse_obs = mse_obs + squared_error.detach().mean()
+        if obs_balance > 0 and target.dim() == 4:  # an image part [B, C, H, W]
+            balanced = squared_error * intensity_balance_weights(target.float(), obs_balance)
+            recon_obs = recon_obs + gaussian_nll(balanced, part_likelihood).mean()
+        else:
+            recon_obs = recon_obs + plain
+    return recon_obs, recon_obs_plain, mse_obs
+
+
+def _past_frame_nll(
+    recalled_images: Mapping[str, th.Tensor],
+    past_images: Mapping[str, th.Tensor],
+    known: th.Tensor,
+    likelihood: Likelihood,
+) -> tuple[th.Tensor, th.Tensor]:
+    """
+    The past-frame recall term of :func:`aerr_loss`, summed over the image parts.
+
+    :param recalled_images: the decoded ``O_{t-k}`` by part, [n, C, H, W]
+    :param past_images: the stored ``O_{t-k}`` by part (the decoder's scale), [n, C, H, W]
+    :param known: 1 where a past frame was drawn, [n]
+    :param likelihood: as in :func:`aerr_loss` (one shared variance an image)
+    :return: the NLL (a batch mean) and the mean squared error over the drawn frames
+    """
+    nll_sum = th.zeros((), device=known.device)
+    mse = th.zeros((), device=known.device)
+    for key, recalled in recalled_images.items():
+        assert recalled.shape == past_images[key].shape, (recalled.shape, past_images[key].shape)
+        frame_error = (recalled - past_images[key].float()).pow(2)  # [n, C, H, W]
+        nll_sum = nll_sum + gaussian_nll(frame_error, _image_likelihood(likelihood), known).mean()
+        mse = mse + _known_mean(frame_error.flatten(1).unsqueeze(1), known.view(-1, 1))  # [n, 1, CHW], [n, 1]
+    return nll_sum, mse
+
+
 def aerr_loss(
     forward: AERRForward,
     prev_actions: th.Tensor,
@@ -220,22 +278,9 @@ def aerr_loss(
     decoded = forward.decoded
     batch = prev_actions.shape[0]
     terms: dict[str, th.Tensor] = {}
-    recon_obs = th.zeros((), device=prev_actions.device)
-    recon_obs_plain = th.zeros((), device=prev_actions.device)
-    mse_obs = th.zeros((), device=prev_actions.device)
-    for key, target in forward.observations.items():
-        if target.dim() != 4:  # a vector part: the head gives it flattened (a Box of shape (2, n) is 2n numbers)
-            target = target.reshape(batch, -1)
-        squared_error = (decoded.observations[key] - target.float()).pow(2)
-        part_likelihood = _image_likelihood(likelihood) if target.dim() == 4 else likelihood
-        plain = gaussian_nll(squared_error, part_likelihood).mean()
-        recon_obs_plain = recon_obs_plain + plain
-        mse_obs = mse_obs + squared_error.detach().mean()
-        if obs_balance > 0 and target.dim() == 4:  # an image part [B, C, H, W]
-            balanced = squared_error * intensity_balance_weights(target.float(), obs_balance)
-            recon_obs = recon_obs + gaussian_nll(balanced, part_likelihood).mean()
-        else:
-            recon_obs = recon_obs + plain
+    recon_obs, recon_obs_plain, mse_obs = _observation_nll(
+        forward.observations, decoded.observations, likelihood, obs_balance
+    )
     terms["recon_obs"] = recon_obs
     if obs_balance > 0:
         terms["recon_obs_plain"] = recon_obs_plain
@@ -260,17 +305,9 @@ def aerr_loss(
     if forward.recalled_images is not None:
         if past_images is None or past_images_known is None:
             raise ValueError("the forward pass recalled past frames, but the batch has no past_images")
-        terms["recall_image"] = th.zeros((), device=prev_actions.device)
-        recall_image_mse = th.zeros((), device=prev_actions.device)
-        for key, recalled in forward.recalled_images.items():
-            assert recalled.shape == past_images[key].shape, (recalled.shape, past_images[key].shape)
-            frame_error = (recalled - past_images[key].float()).pow(2)  # [n, C, H, W]
-            nll = gaussian_nll(frame_error, _image_likelihood(likelihood), past_images_known)
-            terms["recall_image"] = terms["recall_image"] + nll.mean()
-            recall_image_mse = recall_image_mse + _known_mean(
-                frame_error.flatten(1).unsqueeze(1),
-                past_images_known.view(-1, 1),  # [n, 1, CHW], [n, 1]
-            )  # mean over the drawn frames
+        terms["recall_image"], recall_image_mse = _past_frame_nll(
+            forward.recalled_images, past_images, past_images_known, likelihood
+        )
     reward_error = None
     if forward.rewards is not None:
         if rewards is None:
@@ -324,17 +361,33 @@ def aerr_loss(
 
 
 def scale_gradient(x: th.Tensor, scale: float) -> th.Tensor:
-    """``x`` unchanged in the forward pass, its gradient multiplied by ``scale`` in the backward pass."""
+    """
+    ``x`` unchanged in the forward pass, its gradient multiplied by ``scale`` in the backward pass.
+
+    :param x: any tensor
+    :param scale: the gradient's factor (0: ``x`` detached, 1: ``x`` itself)
+    """
     if scale == 1.0:
         return x
     return x * scale + x.detach() * (1.0 - scale)
 
 
 def sac_critic_loss(current_q_values: Sequence[th.Tensor], target_q_values: th.Tensor) -> th.Tensor:
-    """SAC's critic loss: half the summed MSE of each Q-network against the (detached) TD target."""
+    """
+    SAC's critic loss: half the summed MSE of each Q-network against the (detached) TD target.
+
+    :param current_q_values: ``Q_i(z_t, a_t)`` of each critic, each [B, 1]
+    :param target_q_values: the TD target ``r + gamma (1 - d) (min_i Q'_i(z', a') - alpha log pi(a'|z'))``, [B, 1]
+    """
     return 0.5 * sum(F.mse_loss(q, target_q_values) for q in current_q_values)  # type: ignore[return-value]
 
 
 def sac_actor_loss(log_prob: th.Tensor, min_q_pi: th.Tensor, ent_coef: th.Tensor) -> th.Tensor:
-    """SAC's actor loss ``E[alpha * log pi(a|z) - min_i Q_i(z, a)]``."""
+    """
+    SAC's actor loss ``E[alpha * log pi(a|z) - min_i Q_i(z, a)]``.
+
+    :param log_prob: ``log pi(a|z)`` of actions sampled from the policy, [B, 1] or [B]
+    :param min_q_pi: ``min_i Q_i(z, a)`` of the same actions, the same shape
+    :param ent_coef: the entropy coefficient ``alpha`` (detached), a scalar tensor
+    """
     return (ent_coef * log_prob - min_q_pi).mean()

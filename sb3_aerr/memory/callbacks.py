@@ -52,7 +52,9 @@ class MemoryLogCallback(BaseCallback):
               controller: scripted
 
     :param env: an evaluation env (a Gymnasium env, not a VecEnv), a registered id, or ``None``:
-        a new env made from the training env's spec (its id and kwargs, e.g. the image size)
+        a new env made from the training env's spec (its id and kwargs, e.g. the image size). An env
+        the callback makes (from an id or the spec) is closed when training ends and made again by
+        the next ``learn()`` or ``log_memory()``; an env passed in is left to its owner to close
     :param every_n_steps: environment steps between two logs
     :param n_episodes: episodes recorded each time
     :param max_steps_back: steps back recalled
@@ -90,7 +92,10 @@ class MemoryLogCallback(BaseCallback):
             raise ValueError(f"n_episodes must be an integer of at least 1, got {n_episodes!r}")
         if env_kwargs and not isinstance(env, str):
             raise ValueError("env_kwargs applies to an env id only")
-        self.eval_env: gym.Env | None = gym.make(env, **(env_kwargs or {})) if isinstance(env, str) else env
+        self._env_id = env if isinstance(env, str) else None
+        self._env_kwargs = dict(env_kwargs or {})
+        self.eval_env: gym.Env | None = None if isinstance(env, str) else env
+        self._owns_env = self.eval_env is None  # made here: closed at the end of training
         self.every_n_steps = every_n_steps
         self.n_episodes = n_episodes
         self.max_steps_back = max_steps_back
@@ -104,12 +109,20 @@ class MemoryLogCallback(BaseCallback):
 
     def _init_callback(self) -> None:
         aerr_policy(self.model)  # a clear error for a model without AERR
+        self._make_env()
+
+    def _make_env(self) -> gym.Env:
+        """The evaluation env, made from the id or the training env's spec if there is none now."""
         if self.eval_env is None:
-            spec = self.training_env.get_attr("spec", [0])[0]
-            if spec is None:
-                raise ValueError("MemoryLogCallback: the training env has no spec to copy; pass env=")
-            # the registered env with its kwargs, without the wrappers added after gym.make (Monitor)
-            self.eval_env = gym.make(dataclasses.replace(spec, additional_wrappers=()))
+            if self._env_id is not None:
+                self.eval_env = gym.make(self._env_id, **self._env_kwargs)
+            else:
+                spec = self.training_env.get_attr("spec", [0])[0]
+                if spec is None:
+                    raise ValueError("MemoryLogCallback: the training env has no spec to copy; pass env=")
+                # the registered env with its kwargs, without the wrappers added after gym.make (Monitor)
+                self.eval_env = gym.make(dataclasses.replace(spec, additional_wrappers=()))
+        return self.eval_env
 
     def _on_step(self) -> bool:
         if self.num_timesteps - self._last_log >= self.every_n_steps:
@@ -122,13 +135,16 @@ class MemoryLogCallback(BaseCallback):
             self._last_log = self.num_timesteps
             self.log_memory()
             self.logger.dump(self.num_timesteps)
+        if self._owns_env and self.eval_env is not None:
+            self.eval_env.close()
+            self.eval_env = None
 
     def log_memory(self) -> dict[str, Any]:
         """Record episodes and log the strips and metrics now; returns the metric tables."""
+        assert hasattr(self, "model"), "the callback is not initialised (call it through learn() or init_callback())"
         model = self.model
-        assert self.eval_env is not None, "the callback is not initialised (call it through learn())"
         records = record_episodes(
-            model, self.eval_env, self.n_episodes, self.controller, seed=self.seed, max_steps=self.max_episode_steps
+            model, self._make_env(), self.n_episodes, self.controller, seed=self.seed, max_steps=self.max_episode_steps
         )
         table = recall_errors(model, records, self.max_steps_back)
         for s in self.log_steps_back:

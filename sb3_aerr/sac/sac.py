@@ -21,7 +21,7 @@ from sb3_aerr.common.buffers import AERRReplayBuffer
 from sb3_aerr.common.checks import check_count
 from sb3_aerr.common.losses import aerr_loss, sac_actor_loss, sac_critic_loss, scale_gradient
 from sb3_aerr.common.torch_layers import PRIOR_NAMES
-from sb3_aerr.common.type_aliases import AERRMemory
+from sb3_aerr.common.type_aliases import AERRForward, AERRMemory, AERRReplayBufferSamples
 from sb3_aerr.sac.baseline import SharedCnnSACPolicy
 from sb3_aerr.sac.policies import (
     PRE_FORMAT2_DEFAULTS,
@@ -359,7 +359,6 @@ class SAC(SB3SAC):
         if not self.uses_aerr:
             return super().train(gradient_steps, batch_size)
         policy: AERRPolicy = self.policy
-        aerr = policy.aerr
         policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer]
         if self.ent_coef_optimizer is not None:
@@ -367,8 +366,7 @@ class SAC(SB3SAC):
         if policy.aerr_learning_rate is None:
             optimizers.append(policy.aerr_optimizer)
         self._update_learning_rate(optimizers)
-        weights = policy.loss_weights
-        reward_weight = weights["reward_loss_weight"] * policy.reward_warmup(self.num_timesteps)
+        reward_weight = policy.loss_weights["reward_loss_weight"] * policy.reward_warmup(self.num_timesteps)
         logs: dict[str, list[th.Tensor]] = defaultdict(list)
 
         for gradient_step in range(gradient_steps):
@@ -379,81 +377,15 @@ class SAC(SB3SAC):
             if policy.refresh_run > 0:
                 self._refresh_run(rows, env_indices, policy.refresh_run)
             data = self.replay_buffer.get_steps(rows, env_indices, env=self._vec_normalize_env)
-            # The past-frame recall targets of the first n samples only (the batch is a random draw);
-            # the buffer gives the frames, their lags and their mask together, or none of them.
-            past_images, recall_lags, recall_steps, past_images_known = None, None, None, None
-            if data.past_images is not None:
-                assert data.past_image_lags is not None and data.past_image_steps is not None
-                assert data.past_images_known is not None
-                recall = slice(0, max(1, round(policy.recall_fraction * batch_size)))
-                past_images = aerr.preprocess_images({key: value[recall] for key, value in data.past_images.items()})
-                recall_lags, past_images_known = data.past_image_lags[recall], data.past_images_known[recall]
-                if aerr.recall_chain != "none":
-                    recall_steps = data.past_image_steps[recall]
 
             # 1. Representation: one time step of the recurrent CVAE. C_t is replay data, not graph.
-            out = aerr(
-                data.observations,
-                data.prev_actions,
-                data.firsts,
-                data.context,
-                data.context_mask,
-                recall_lags,
-                actions=data.actions,
-                recall_steps=recall_steps,
-            )
-            next_parts = aerr.preprocess(data.next_observations)
-            terms = aerr_loss(
-                out,
-                data.prev_actions,
-                data.firsts,
-                data.context,
-                data.context_known,
-                policy.lags,
-                policy.betas,
-                obs_weight=weights["obs_loss_weight"],
-                action_weight=weights["action_loss_weight"],
-                first_weight=weights["first_loss_weight"],
-                lag_weight=weights["lag_loss_weight"],
-                obs_balance=policy.obs_balance,
-                likelihood=policy.likelihood,  # type: ignore[arg-type]
-                past_observations=data.past_observations,
-                past_known=data.past_observations_known,
-                obs_lags=aerr.obs_lags,
-                recall_weight=weights["recall_loss_weight"],
-                past_images=past_images,
-                past_images_known=past_images_known,
-                rewards=data.rewards,
-                reward_weight=reward_weight,
-                reward_variance_floor=policy.reward_variance_floor,
-                next_observations=next_parts,
-                predict_weight=weights["predict_loss_weight"],
-            )
+            out, terms, next_parts = self._representation_step(data, batch_size, reward_weight)
             latents = out.posterior.mean  # mu_t with the current encoder [B, D]
 
-            # 2. The bootstrap latent mu_s = q(O_s, A_{s-1}, C_s), s = t + m (m = 1 with one-step targets),
-            #    C_s from stored latents except its lag k = m, Z_t, which is the fresh mu_t.
+            # 2. The bootstrap latent mu_s = q(O_s, A_{s-1}, C_s), s = t + m (m = 1 with one-step targets).
+            next_latents, next_input, target_input = self._bootstrap_step(data, latents, next_parts)
             with th.no_grad():
-                fresh = data.bootstrap_fresh.unsqueeze(-1)  # [B, L, 1]
-                next_context = fresh * latents.detach().unsqueeze(1) + (1 - fresh) * data.bootstrap_context  # [B, L, D]
-                not_first = th.zeros_like(data.firsts)
-                boot_parts = next_parts if self.n_steps == 1 else aerr.preprocess(data.bootstrap_observations)
-                boot_parts = aerr.augment(boot_parts)  # shifted as O_t is (DrQ)
-                next_features = aerr.extract_features(boot_parts)
-                next_latents = aerr.posterior_from_features(
-                    next_features, data.bootstrap_prev_actions, not_first, next_context, data.bootstrap_context_mask
-                ).mean
-                next_recall = policy.recall_input(next_latents) if policy.reads_recall else None  # decoded once
-                next_input = policy.actor_input(next_latents, next_features, next_recall)
-                # What the target critic reads: the same step through the target encoder, if there is one.
-                target_input = (
-                    policy.critic_view(next_latents, next_features, next_recall)
-                    if policy.target_encoder is None
-                    else policy.target_latents(
-                        boot_parts, data.bootstrap_prev_actions, not_first, next_context, data.bootstrap_context_mask
-                    )
-                )
-                stale = (data.latents - latents).norm(dim=1) / (latents.norm(dim=1) + 1e-8)
+                stale = (data.latents - latents).norm(dim=1) / (latents.norm(dim=1) + 1e-8)  # [B]
 
             # 3. SAC on the latent. The actor never trains the encoder; the critic only if asked.
             recalled = policy.recall_input(latents) if policy.reads_recall else None  # decoded once
@@ -475,20 +407,8 @@ class SAC(SB3SAC):
                 self.actor.reset_noise()
             actions_pi, log_prob = self.actor.action_log_prob(actor_latents)
             log_prob = log_prob.reshape(-1, 1)
-            if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
-                ent_coef = th.exp(self.log_ent_coef.detach())
-                ent_coef_loss = -(self.log_ent_coef * (log_prob + float(self.target_entropy)).detach()).mean()
-                logs["train/ent_coef_loss"].append(ent_coef_loss.detach())
-                self.ent_coef_optimizer.zero_grad()
-                ent_coef_loss.backward()
-                self.ent_coef_optimizer.step()
-            else:
-                ent_coef = self.ent_coef_tensor
-            with th.no_grad():
-                next_actions, next_log_prob = self.actor.action_log_prob(next_input)
-                next_q = th.cat(self.critic_target(target_input, next_actions), dim=1).min(dim=1, keepdim=True)[0]
-                next_q = next_q - ent_coef * next_log_prob.reshape(-1, 1)
-                target_q = data.returns + (1 - data.bootstrap_dones) * data.discounts * next_q
+            ent_coef = self._entropy_step(log_prob, logs)
+            target_q = self._td_target(data, next_input, target_input, ent_coef)
             critic_loss = sac_critic_loss(self.critic(critic_latents, data.actions), target_q)
 
             self._check_finite({**{f"aerr/{k}": v for k, v in terms.items()}, "train/critic_loss": critic_loss})
@@ -505,15 +425,7 @@ class SAC(SB3SAC):
             actor_loss.backward()
             self.actor.optimizer.step()
             if gradient_step % self.target_update_interval == 0:
-                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-                polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
-                if policy.target_encoder is not None:
-                    polyak_update(
-                        policy.online_encoder_parameters(),
-                        policy.target_encoder.parameters(),
-                        policy.target_encoder_tau,
-                    )
-                    polyak_update(*self.encoder_stats, 1.0)  # copied, as SB3 does the critic's
+                self._update_targets()
 
             # 4. Refresh: the buffer gets the recomputed mu_t at t and mu_s at the bootstrap step s.
             self.replay_buffer.update_latents(data, latents.detach().cpu().numpy(), next_latents.cpu().numpy())
@@ -545,24 +457,166 @@ class SAC(SB3SAC):
         for name, value in zip(stacked, reduced, strict=True):
             self.logger.record(name, value)
 
+    def _representation_step(
+        self, data: AERRReplayBufferSamples, batch_size: int, reward_weight: float
+    ) -> tuple[AERRForward, dict[str, th.Tensor], dict[str, th.Tensor]]:
+        """
+        One time step of the recurrent CVAE on sampled steps: the posterior, the decoders and the
+        loss terms (:func:`~sb3_aerr.common.losses.aerr_loss`). The contexts are replay data.
+
+        :param data: the sampled steps
+        :param batch_size: their number (the recall targets are the first ``recall_fraction`` of them)
+        :param reward_weight: the reward term's weight now (after its warm-up)
+        :return: the model's outputs, the loss terms (``"loss"`` their weighted sum) and the
+            preprocessed ``O_{t+1}`` (which the bootstrap step reuses with one-step targets)
+        """
+        policy: AERRPolicy = self.policy
+        aerr = policy.aerr
+        weights = policy.loss_weights
+        # The past-frame recall targets of the first n samples only (the batch is a random draw);
+        # the buffer gives the frames, their lags and their mask together, or none of them.
+        past_images, recall_lags, recall_steps, past_images_known = None, None, None, None
+        if data.past_images is not None:
+            assert data.past_image_lags is not None and data.past_image_steps is not None
+            assert data.past_images_known is not None
+            recall = slice(0, max(1, round(policy.recall_fraction * batch_size)))
+            past_images = aerr.preprocess_images({key: value[recall] for key, value in data.past_images.items()})
+            recall_lags, past_images_known = data.past_image_lags[recall], data.past_images_known[recall]
+            if aerr.recall_chain != "none":
+                recall_steps = data.past_image_steps[recall]
+        out = aerr(
+            data.observations,
+            data.prev_actions,
+            data.firsts,
+            data.context,
+            data.context_mask,
+            recall_lags,
+            actions=data.actions,
+            recall_steps=recall_steps,
+        )
+        next_parts = aerr.preprocess(data.next_observations)
+        terms = aerr_loss(
+            out,
+            data.prev_actions,
+            data.firsts,
+            data.context,
+            data.context_known,
+            policy.lags,
+            policy.betas,
+            obs_weight=weights["obs_loss_weight"],
+            action_weight=weights["action_loss_weight"],
+            first_weight=weights["first_loss_weight"],
+            lag_weight=weights["lag_loss_weight"],
+            obs_balance=policy.obs_balance,
+            likelihood=policy.likelihood,  # type: ignore[arg-type]
+            past_observations=data.past_observations,
+            past_known=data.past_observations_known,
+            obs_lags=aerr.obs_lags,
+            recall_weight=weights["recall_loss_weight"],
+            past_images=past_images,
+            past_images_known=past_images_known,
+            rewards=data.rewards,
+            reward_weight=reward_weight,
+            reward_variance_floor=policy.reward_variance_floor,
+            next_observations=next_parts,
+            predict_weight=weights["predict_loss_weight"],
+        )
+        return out, terms, next_parts
+
+    def _bootstrap_step(
+        self, data: AERRReplayBufferSamples, latents: th.Tensor, next_parts: dict[str, th.Tensor]
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """
+        The bootstrap step's latent ``mu_s = q(O_s, A_{s-1}, C_s)``, gradient-free, with ``C_s`` from
+        stored latents except its lag ``k = m``, ``Z_t``, which is the fresh ``mu_t``.
+
+        :param data: the sampled steps
+        :param latents: the fresh ``mu_t``, [B, D]
+        :param next_parts: the preprocessed ``O_{t+1}``
+        :return: ``mu_s`` [B, D], the actor's input at ``s`` and the target critic's input at ``s``
+            (through the target encoder, if there is one)
+        """
+        policy: AERRPolicy = self.policy
+        aerr = policy.aerr
+        with th.no_grad():
+            fresh = data.bootstrap_fresh.unsqueeze(-1)  # [B, L, 1]
+            next_context = fresh * latents.detach().unsqueeze(1) + (1 - fresh) * data.bootstrap_context  # [B, L, D]
+            not_first = th.zeros_like(data.firsts)
+            boot_parts = next_parts if self.n_steps == 1 else aerr.preprocess(data.bootstrap_observations)
+            boot_parts = aerr.augment(boot_parts)  # shifted as O_t is (DrQ)
+            next_features = aerr.extract_features(boot_parts)
+            next_latents = aerr.posterior_from_features(
+                next_features, data.bootstrap_prev_actions, not_first, next_context, data.bootstrap_context_mask
+            ).mean
+            next_recall = policy.recall_input(next_latents) if policy.reads_recall else None  # decoded once
+            next_input = policy.actor_input(next_latents, next_features, next_recall)
+            target_input = (
+                policy.critic_view(next_latents, next_features, next_recall)
+                if policy.target_encoder is None
+                else policy.target_latents(
+                    boot_parts, data.bootstrap_prev_actions, not_first, next_context, data.bootstrap_context_mask
+                )
+            )
+        return next_latents, next_input, target_input
+
+    def _entropy_step(self, log_prob: th.Tensor, logs: dict[str, list[th.Tensor]]) -> th.Tensor:
+        """
+        SB3's entropy-coefficient step (with ``ent_coef="auto"``), before the critic's.
+
+        :param log_prob: ``log pi(a|z)`` of the actor's sampled actions, [B, 1]
+        :param logs: the update's logged values, which get ``train/ent_coef_loss``
+        :return: the coefficient ``alpha`` to use in this update (detached)
+        """
+        if self.ent_coef_optimizer is None or self.log_ent_coef is None:
+            return self.ent_coef_tensor
+        ent_coef = th.exp(self.log_ent_coef.detach())
+        ent_coef_loss = -(self.log_ent_coef * (log_prob + float(self.target_entropy)).detach()).mean()
+        logs["train/ent_coef_loss"].append(ent_coef_loss.detach())
+        self.ent_coef_optimizer.zero_grad()
+        ent_coef_loss.backward()
+        self.ent_coef_optimizer.step()
+        return ent_coef
+
+    def _td_target(
+        self, data: AERRReplayBufferSamples, next_input: th.Tensor, target_input: th.Tensor, ent_coef: th.Tensor
+    ) -> th.Tensor:
+        """
+        SAC's soft TD target ``R + gamma^m (1 - d) (min_i Q'_i(s, a') - alpha log pi(a'|s))``, ``a' ~ pi(.|s)``.
+
+        :param data: the sampled steps (the n-step returns, discounts and terminations)
+        :param next_input: the actor's input at the bootstrap step ``s``
+        :param target_input: the target critic's input at ``s``
+        :param ent_coef: ``alpha``
+        :return: the target, [B, 1], without gradient
+        """
+        with th.no_grad():
+            next_actions, next_log_prob = self.actor.action_log_prob(next_input)
+            next_q = th.cat(self.critic_target(target_input, next_actions), dim=1).min(dim=1, keepdim=True)[0]
+            next_q = next_q - ent_coef * next_log_prob.reshape(-1, 1)
+            return data.returns + (1 - data.bootstrap_dones) * data.discounts * next_q
+
+    def _update_targets(self) -> None:
+        """Polyak-average the target critic (and the target encoder, if any); copy running statistics, as SB3 does."""
+        policy: AERRPolicy = self.policy
+        polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+        polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+        if policy.target_encoder is not None:
+            polyak_update(
+                policy.online_encoder_parameters(), policy.target_encoder.parameters(), policy.target_encoder_tau
+            )
+            polyak_update(*self.encoder_stats, 1.0)
+
     def _refresh_run(self, rows: np.ndarray, env_indices: np.ndarray, length: int) -> None:
         """
         Re-encode the ``length`` stored steps before each sampled step, oldest first, and write each
         ``mu`` back, so that the sampled steps' contexts hold latents of the current encoder (the
         policy's ``refresh_run``). Gradient-free: each step reads the latents just written as replay data.
         """
-        aerr = self.policy.aerr
-        with th.no_grad():
-            for back in range(length, 0, -1):
-                run_rows, run_envs = self.replay_buffer.preceding_steps(rows, env_indices, back)
-                if run_rows.size == 0:
-                    continue
-                inputs = self.replay_buffer.encoder_inputs(run_rows, run_envs, env=self._vec_normalize_env)
-                features = aerr.extract_features(aerr.preprocess(inputs.observations))
-                latents = aerr.posterior_mean_from_features(
-                    features, inputs.prev_actions, inputs.firsts, inputs.context, inputs.context_mask
-                )  # mu [N, D]
-                self.replay_buffer.write_latents(run_rows, run_envs, latents.cpu().numpy())
+        for back in range(length, 0, -1):
+            run_rows, run_envs = self.replay_buffer.preceding_steps(rows, env_indices, back)
+            if run_rows.size == 0:
+                continue
+            self.replay_buffer.write_latents(run_rows, run_envs, self._encode_stored(run_rows, run_envs))
 
     def _sweep_latents(self, chunk_size: int = 1024) -> None:
         """
@@ -572,18 +626,29 @@ class SAC(SB3SAC):
 
         :param chunk_size: most steps encoded in one posterior pass
         """
-        aerr, buffer = self.policy.aerr, self.replay_buffer
+        buffer = self.replay_buffer
         rows, envs, groups = buffer.steps_by_episode_step()  # [N], [N], one group per episode step
+        for group in groups:
+            for start in range(0, len(group), chunk_size):
+                chunk = group[start : start + chunk_size]
+                buffer.write_latents(rows[chunk], envs[chunk], self._encode_stored(rows[chunk], envs[chunk]))
+
+    def _encode_stored(self, rows: np.ndarray, envs: np.ndarray) -> np.ndarray:
+        """
+        ``mu`` of stored steps with the current encoder, their contexts read from the buffer now. Gradient-free.
+
+        :param rows: buffer rows, [N]
+        :param envs: env columns, [N]
+        :return: the posterior means, [N, D]
+        """
+        aerr = self.policy.aerr
+        inputs = self.replay_buffer.encoder_inputs(rows, envs, env=self._vec_normalize_env)
         with th.no_grad():
-            for group in groups:
-                for start in range(0, len(group), chunk_size):
-                    chunk = group[start : start + chunk_size]
-                    inputs = buffer.encoder_inputs(rows[chunk], envs[chunk], env=self._vec_normalize_env)
-                    features = aerr.extract_features(aerr.preprocess(inputs.observations))
-                    latents = aerr.posterior_mean_from_features(
-                        features, inputs.prev_actions, inputs.firsts, inputs.context, inputs.context_mask
-                    )  # mu [n, D]
-                    buffer.write_latents(rows[chunk], envs[chunk], latents.cpu().numpy())
+            features = aerr.extract_features(aerr.preprocess(inputs.observations))
+            latents = aerr.posterior_mean_from_features(
+                features, inputs.prev_actions, inputs.firsts, inputs.context, inputs.context_mask
+            )  # mu [N, D]
+        return latents.cpu().numpy()
 
     @staticmethod
     def _check_finite(terms: dict[str, th.Tensor]) -> None:
