@@ -268,6 +268,51 @@ def resolve_betas(beta: float | Mapping[str, float], priors: Sequence[str]) -> d
     return dict.fromkeys(priors, value)
 
 
+def trunk_settings(
+    observation_space: spaces.Space,
+    normalize_images: bool,
+    features_extractor_class: type[BaseFeaturesExtractor] | None,
+    features_extractor_kwargs: dict[str, Any] | None,
+    conv_layers: Sequence[Sequence[int]] | None,
+    default_conv_layers: Sequence[Sequence[int]],
+) -> tuple[type[BaseFeaturesExtractor], dict[str, Any], tuple[tuple[int, ...], ...]]:
+    """
+    The trunk's class and kwargs, and the conv layers that the trunk (when it is
+    :class:`AERRCnnExtractor`) and the mirrored image decoder share.
+
+    :param observation_space: the env's observation space
+    :param normalize_images: as in SB3's policies
+    :param features_extractor_class: the trunk's class, or ``None``: :class:`AERRCnnExtractor` for an
+        image, SB3's ``CombinedExtractor`` for a Dict space, ``FlattenExtractor`` for a vector
+    :param features_extractor_kwargs: the trunk's kwargs (may name ``conv_layers`` for :class:`AERRCnnExtractor`)
+    :param conv_layers: the policy's ``conv_layers``, or ``None``: the trunk kwargs' or ``default_conv_layers``
+    :param default_conv_layers: the space's default conv layers
+    :return: the trunk's class, its kwargs, the validated conv layers
+    """
+    if features_extractor_class is None:
+        if is_image_space(observation_space, check_channels=False, normalized_image=not normalize_images):
+            features_extractor_class = AERRCnnExtractor
+        elif isinstance(observation_space, spaces.Dict):
+            features_extractor_class = CombinedExtractor
+        else:
+            features_extractor_class = FlattenExtractor
+    trunk_kwargs = dict(features_extractor_kwargs or {})
+    if features_extractor_class is AERRCnnExtractor:
+        trunk_kwargs.setdefault("normalized_image", not normalize_images)
+        given_twice = conv_layers is not None and "conv_layers" in trunk_kwargs
+        if given_twice and validate_conv_layers(trunk_kwargs["conv_layers"]) != validate_conv_layers(conv_layers):  # type: ignore[arg-type]
+            raise ValueError(
+                f"AERRPolicy: conv_layers={conv_layers!r} and features_extractor_kwargs['conv_layers']="
+                f"{trunk_kwargs['conv_layers']!r} differ; give them once, as conv_layers"
+            )
+        if conv_layers is None:
+            conv_layers = trunk_kwargs.get("conv_layers")
+    layers = validate_conv_layers(default_conv_layers if conv_layers is None else conv_layers)
+    if features_extractor_class is AERRCnnExtractor:
+        trunk_kwargs["conv_layers"] = [list(layer) for layer in layers]
+    return features_extractor_class, trunk_kwargs, layers
+
+
 class AERRPolicy(SACPolicy):
     """
     Policy of AERR-SAC (the paper "Auto-Encoding Recurrent Representations"). A recurrent
@@ -584,29 +629,14 @@ class AERRPolicy(SACPolicy):
             "reward_warmup_steps",
             defaults["reward_warmup_steps"] if reward_warmup_steps is None else reward_warmup_steps,
         )
-        if features_extractor_class is None:
-            if is_image_space(observation_space, check_channels=False, normalized_image=not normalize_images):
-                features_extractor_class = AERRCnnExtractor
-            elif isinstance(observation_space, spaces.Dict):
-                features_extractor_class = CombinedExtractor
-            else:
-                features_extractor_class = FlattenExtractor
-        trunk_kwargs = dict(features_extractor_kwargs or {})
-        if features_extractor_class is AERRCnnExtractor:
-            trunk_kwargs.setdefault("normalized_image", not normalize_images)
-            given_twice = conv_layers is not None and "conv_layers" in trunk_kwargs
-            if given_twice and validate_conv_layers(trunk_kwargs["conv_layers"]) != validate_conv_layers(conv_layers):  # type: ignore[arg-type]
-                raise ValueError(
-                    f"AERRPolicy: conv_layers={conv_layers!r} and features_extractor_kwargs['conv_layers']="
-                    f"{trunk_kwargs['conv_layers']!r} differ; give them once, as conv_layers"
-                )
-            if conv_layers is None:
-                conv_layers = trunk_kwargs.get("conv_layers")
-        conv_layers = validate_conv_layers(
-            defaults["conv_layers"] or CONV_LAYERS if conv_layers is None else conv_layers
+        features_extractor_class, trunk_kwargs, conv_layers = trunk_settings(
+            observation_space,
+            normalize_images,
+            features_extractor_class,
+            features_extractor_kwargs,
+            conv_layers,
+            defaults["conv_layers"] or CONV_LAYERS,
         )
-        if features_extractor_class is AERRCnnExtractor:
-            trunk_kwargs["conv_layers"] = [list(layer) for layer in conv_layers]
         image_channels = default_channels(len(conv_layers)) if image_channels is None else tuple(image_channels)
         trunk = features_extractor_class(observation_space, **trunk_kwargs)
         self.latent_space = spaces.Box(-np.inf, np.inf, (latent_dim,), np.float32)
