@@ -190,7 +190,7 @@ class AERRReplayBuffer(ReplayBuffer):
         :param next_obs: ``O_{t+1}`` of every env, as SB3 passes it (the terminal observation where
             the episode ended)
         :param action: ``A_t`` of every env, [n_envs, action_dim]
-        :param reward: ``R_{t+1}``, [n_envs]
+        :param reward: ``R_t``, the reward of ``A_t``, [n_envs]
         :param done: whether the episode ended at this step (terminated or truncated), [n_envs]
         :param infos: the envs' infos; ``"TimeLimit.truncated"`` tells a truncation from a termination
         """
@@ -446,8 +446,9 @@ class AERRReplayBuffer(ReplayBuffer):
         """
         The samples of given steps (rows and env columns), each with a known successor: the step's
         observation, action and reward, its stored context (the latents ``Z_{t-k}`` at the lags,
-        with masks of the ones inside the episode), the next step's and the n-step bootstrap step's
-        contexts for the TD target, and the past observations the recall terms draw.
+        with masks of the ones stored in the same episode and not overwritten), the next step's
+        context and the bootstrap step's (the TD target's; the same with one-step targets), and the
+        past observations the recall terms draw.
 
         :param rows: buffer rows of the steps, [B]
         :param envs: env columns of the steps, [B]

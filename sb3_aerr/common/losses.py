@@ -182,8 +182,8 @@ def _past_frame_nll(
     """
     The past-frame recall term of :func:`aerr_loss`, summed over the image parts.
 
-    :param recalled_images: the decoded ``O_{t-k}`` by part, [n, C, H, W]
-    :param past_images: the stored ``O_{t-k}`` by part (the decoder's scale), [n, C, H, W]
+    :param recalled_images: the decoded past frames ``O_{t-k}`` (``O_{t-s}`` with ``recall_chain``), [n, C, H, W]
+    :param past_images: the stored past frames by part (the decoder's scale), [n, C, H, W]
     :param known: 1 where a past frame was drawn, [n]
     :param likelihood: as in :func:`aerr_loss` (one shared variance an image)
     :return: the NLL (a batch mean) and the mean squared error over the drawn frames
@@ -376,8 +376,10 @@ def sac_critic_loss(current_q_values: Sequence[th.Tensor], target_q_values: th.T
     """
     SAC's critic loss: half the summed MSE of each Q-network against the (detached) TD target.
 
-    :param current_q_values: ``Q_i(z_t, a_t)`` of each critic, each [B, 1]
-    :param target_q_values: the TD target ``r + gamma (1 - d) (min_i Q'_i(z', a') - alpha log pi(a'|z'))``, [B, 1]
+    :param current_q_values: ``Q_i(x_t, a_t)`` of each critic on what it reads of step ``t``
+        (``critic_input``: the latent, maybe beside the features), each [B, 1]
+    :param target_q_values: the TD target ``R_t^(m) + gamma^m (1 - d) (min_i Q'_i(x_s, a') - alpha log pi(a'|x_s))``,
+        ``s = t + m`` (``m = 1`` with one-step targets), [B, 1]
     """
     return 0.5 * sum(F.mse_loss(q, target_q_values) for q in current_q_values)  # type: ignore[return-value]
 
@@ -388,6 +390,6 @@ def sac_actor_loss(log_prob: th.Tensor, min_q_pi: th.Tensor, ent_coef: th.Tensor
 
     :param log_prob: ``log pi(a|z)`` of actions sampled from the policy, [B, 1] or [B]
     :param min_q_pi: ``min_i Q_i(z, a)`` of the same actions, the same shape
-    :param ent_coef: the entropy coefficient ``alpha`` (detached), a scalar tensor
+    :param ent_coef: the entropy coefficient ``alpha`` (detached), one value ([1] with ``ent_coef="auto"``)
     """
     return (ent_coef * log_prob - min_q_pi).mean()

@@ -54,7 +54,8 @@ class MemoryLogCallback(BaseCallback):
     :param env: an evaluation env (a Gymnasium env, not a VecEnv), a registered id, or ``None``:
         a new env made from the training env's spec (its id and kwargs, e.g. the image size). An env
         the callback makes (from an id or the spec) is closed when training ends and made again by
-        the next ``learn()`` or ``log_memory()``; an env passed in is left to its owner to close
+        the next ``learn()`` or ``log_memory()`` (SB3's ``EventCallback`` does not pass on the end of
+        training, so under ``EveryNTimesteps`` it stays open); an env passed in is left to its owner to close
     :param every_n_steps: environment steps between two logs
     :param n_episodes: episodes recorded each time
     :param max_steps_back: steps back recalled

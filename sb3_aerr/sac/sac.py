@@ -581,7 +581,8 @@ class SAC(SB3SAC):
         self, data: AERRReplayBufferSamples, next_input: th.Tensor, target_input: th.Tensor, ent_coef: th.Tensor
     ) -> th.Tensor:
         """
-        SAC's soft TD target ``R + gamma^m (1 - d) (min_i Q'_i(s, a') - alpha log pi(a'|s))``, ``a' ~ pi(.|s)``.
+        SAC's soft TD target ``R_t^(m) + gamma^m (1 - d) (min_i Q'_i(s, a') - alpha log pi(a'|s))``, ``a' ~ pi(.|s)``,
+        with the n-step return ``R_t^(m) = sum_{i<m} gamma^i R_{t+i}`` (``m = 1``: the reward ``R_t``).
 
         :param data: the sampled steps (the n-step returns, discounts and terminations)
         :param next_input: the actor's input at the bootstrap step ``s``
