@@ -31,6 +31,7 @@ CONFIGS = ROOT / "zoo_configs"
 ALGO_OF_FILE = {
     "aerr_sac.yml": "aerr_sac",
     "aerr_sac_cpu.yml": "aerr_sac",
+    "aerr_sac_pomdp.yml": "aerr_sac",
     "sac.yml": "sac",
     "sac_cpu.yml": "sac",
     "sac_shared.yml": "sac_shared",
@@ -83,8 +84,13 @@ def test_every_config_parses_and_builds(name: str, env_id: str, tmp_path: Path) 
             assert model.replay_buffer.n_steps == model.n_steps  # the AERR buffer forms the n-step returns
             assert isinstance(model, SAC)
             assert type(model.policy).__name__ == "AERRPolicy"
-            assert tuple(model.policy_kwargs["lags"]) == (1, 2, 4, 8, 16, 32)  # the paper's
-            assert set(model.policy_kwargs["priors"]) == {"unconditional", "forward", "associative"}
+            if env_id == "RoombaDock-v0":
+                assert tuple(model.policy_kwargs["lags"]) == (1, 2, 4, 8, 16, 32)  # the paper's
+                assert set(model.policy_kwargs["priors"]) == {"unconditional", "forward", "associative"}
+            else:  # the POMDP tasks: AERRPolicy's vector defaults, SAC's settings from the file
+                assert model.policy.lags == (1, 2, 4, 8) and model.lr_schedule(1.0) == raw["learning_rate"]
+                assert model.tau == raw["tau"] and model.buffer_size == 500
+                assert model.policy.net_arch == eval(raw.get("policy_kwargs", "dict(net_arch=[256, 256])"))["net_arch"]
         if algo == "sac_shared":
             assert isinstance(model.policy, SharedCnnSACPolicy)
         if "drq" in name:
