@@ -48,7 +48,7 @@ LunarLanderContinuous-P-v0:    # LunarLanderContinuous-v3 as (x, y, angle, leg c
   policy_kwargs: "dict(net_arch=[400, 300])"  # [zoo] SAC's actor and critic; the memory keeps its defaults
 
 LunarLanderContinuous-V-v0:    # as (vx, vy, angular velocity, leg contacts): no positions, no angle
-  n_timesteps: 200000          # [measured] as for -P
+  n_timesteps: 200000          # [choice] as for -P (AERR-SAC measured on -V with SB3's settings only, section 26)
   policy: AERRPolicy
   buffer_size: 200000          # [choice] every step of the run
   learning_starts: 10000       # [zoo]
