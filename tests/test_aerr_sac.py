@@ -402,6 +402,31 @@ def test_learn_300_on_a_multidimensional_box(extractor):
     assert actions.shape == (2, 1) and state.latents.shape == (2, 4, 8)
 
 
+class CubeObservation(gym.ObservationWrapper):
+    """BitMemoryEnv's vector spread over a float Box of shape (2, 3, n): three dimensions, no image."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        n = env.observation_space.shape[0]
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (2, 3, n), np.float32)
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(observation, self.observation_space.shape).astype(np.float32)
+
+
+def test_learn_300_on_a_three_dimensional_box_that_is_no_image():
+    # The loss told images by the target's dimension, so a (2, 3, n) float Box compared its head's
+    # [B, 6n] with [B, 2, 3, n]; and the default obs_lags were refused for it (no recall head for 3-D parts).
+    env = make_vec_env(lambda: CubeObservation(BitMemoryEnv(episode_length=10)), n_envs=2, seed=0)
+    model = tiny_model(env, learning_starts=100)
+    model.learn(300)
+    assert model.policy.obs_lags == () and model.policy.sac_input == "latent"  # the space's defaults
+    assert not model.policy.aerr.image_keys
+    assert np.isfinite(model.logger.name_to_value["aerr/recon_obs"])
+    with pytest.raises(ValueError, match="obs_lags reconstructs vector Box parts"):
+        tiny_model(env, dict(obs_lags=(1, 2)))
+
+
 def test_policy_save_and_load_alone(tmp_path):
     model = tiny_model(BitMemoryEnv(episode_length=10), learning_starts=30)
     model.learn(60)

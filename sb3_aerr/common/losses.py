@@ -158,14 +158,17 @@ def _observation_nll(
     device = next(iter(targets.values())).device
     recon_obs, recon_obs_plain, mse_obs = (th.zeros((), device=device) for _ in range(3))
     for key, target in targets.items():
-        if target.dim() != 4:  # a vector part: the head gives it flattened (a Box of shape (2, n) is 2n numbers)
+        # The image decoder draws [B, C, H, W]; a vector head gives its part flattened, [B, O] (a Box
+        # of shape (2, n) is 2n numbers, as is a 3-D Box that is no image).
+        image = reconstructions[key].dim() == 4
+        if not image:
             target = target.reshape(target.shape[0], -1)
         squared_error = (reconstructions[key] - target.float()).pow(2)
-        part_likelihood = _image_likelihood(likelihood) if target.dim() == 4 else likelihood
+        part_likelihood = _image_likelihood(likelihood) if image else likelihood
         plain = gaussian_nll(squared_error, part_likelihood).mean()
         recon_obs_plain = recon_obs_plain + plain
         mse_obs = mse_obs + squared_error.detach().mean()
-        if obs_balance > 0 and target.dim() == 4:  # an image part [B, C, H, W]
+        if obs_balance > 0 and image:
             balanced = squared_error * intensity_balance_weights(target.float(), obs_balance)
             recon_obs = recon_obs + gaussian_nll(balanced, part_likelihood).mean()
         else:

@@ -120,12 +120,21 @@ def validate_obs_lags(obs_lags: Sequence[int], lags: Sequence[int], observation_
         raise ValueError(f"obs_lags must be a subset of lags {tuple(lags)}, got {obs_lags!r} ({missing} not in lags)")
     if obs_lags:
         for key, part in observation_parts(observation_space).items():
-            image = isinstance(part, spaces.Box) and is_image_space(part, check_channels=False)
-            if not isinstance(part, spaces.Box) or (len(part.shape) > 2 and not image):
+            if not recallable(part):
                 raise ValueError(
                     f"obs_lags reconstructs vector Box parts and uint8 images; part {key!r} is {part}: use obs_lags=()"
                 )
     return obs_lags
+
+
+def recallable(part: spaces.Space) -> bool:
+    """
+    Whether the recall heads (``obs_lags``) can reconstruct an observation part: a ``Box`` of at most
+    two dimensions (flattened) or a uint8 image; not a 3-D ``Box`` that is no image, nor a discrete part.
+    """
+    if not isinstance(part, spaces.Box):
+        return False
+    return len(part.shape) <= 2 or is_image_space(part, check_channels=False)
 
 
 def recall_image_keys(observation_space: spaces.Space) -> tuple[str, ...]:

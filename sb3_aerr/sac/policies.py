@@ -30,6 +30,7 @@ from sb3_aerr.common.torch_layers import (
     default_channels,
     observation_parts,
     recall_dim,
+    recallable,
     validate_aerr_config,
     validate_conv_layers,
     validate_obs_lags,
@@ -180,10 +181,17 @@ def space_defaults(
 
     :param legacy: :data:`LEGACY_IMAGE_DEFAULTS` or :data:`LEGACY_VECTOR_DEFAULTS` (what checkpoints
         saved before AERR save format 1 were built with)
+
+    A space with a part the recall heads cannot reconstruct (:func:`~sb3_aerr.common.torch_layers.recallable`:
+    a 3-D ``Box`` that is no image, a discrete part) gets ``obs_lags=()``, and with it ``sac_input="latent"``.
     """
     if has_image(observation_space, normalize_images):
-        return dict(LEGACY_IMAGE_DEFAULTS if legacy else IMAGE_DEFAULTS)
-    return dict(LEGACY_VECTOR_DEFAULTS if legacy else VECTOR_DEFAULTS)
+        defaults = dict(LEGACY_IMAGE_DEFAULTS if legacy else IMAGE_DEFAULTS)
+    else:
+        defaults = dict(LEGACY_VECTOR_DEFAULTS if legacy else VECTOR_DEFAULTS)
+    if not all(recallable(part) for part in observation_parts(observation_space).values()):
+        defaults["obs_lags"] = ()  # a part the recall heads cannot draw (obs_lags would be refused)
+    return defaults
 
 
 def without_recall(defaults: dict[str, Any], obs_lags: Any, recall_loss_weight: float) -> dict[str, Any]:
