@@ -387,6 +387,14 @@ def test_logged_scalars_reduce_a_max_by_max() -> None:
     assert scalars.means() == {"aerr/latent_norm": 2.0, "aerr/latent_norm_max": 9.0}
 
 
+def test_a_methods_steps_per_second_pools_its_runs() -> None:
+    slow = [{"num_timesteps": 10_000, "train_s": 400.0}, {"num_timesteps": 20_000, "train_s": 400.0}]  # 25 steps/s
+    warming_up = [{"num_timesteps": 10_000, "train_s": 5.0}]  # before learning_starts: no updates, 2000 steps/s
+    assert bench.steps_per_second([slow]) == pytest.approx(25.0)
+    assert bench.steps_per_second([slow, warming_up]) == pytest.approx(30_000 / 805)  # not the mean of 25 and 2000
+    assert np.isnan(bench.steps_per_second([]))
+
+
 def test_end_to_end_resume_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "pomdp"
     common = ["--tasks", "Pendulum-P-v0", "--seeds", "0", "--eval-freq", "100", "--eval-episodes", "1"]

@@ -582,10 +582,16 @@ def normalised(value: float, random: float, oracle: float) -> float:
     return (value - random) / (oracle - random)
 
 
-def steps_per_second(rows: Sequence[dict[str, float]]) -> float:
-    """A run's env steps per second of training over all its chunks."""
-    train_s = sum(r["train_s"] for r in rows if math.isfinite(r["train_s"]))
-    return rows[-1]["num_timesteps"] / train_s if rows and train_s > 0 else math.nan
+def steps_per_second(runs: Sequence[Sequence[dict[str, float]]]) -> float:
+    """
+    Env steps per second of training of a method: all its runs' steps over all their training time, so that a
+    run still in its update-free first ``learning_starts`` steps does not count as one fast run among slow ones.
+
+    :param runs: each run's rows (``evals.csv``)
+    """
+    steps = sum(rows[-1]["num_timesteps"] for rows in runs if rows)
+    train_s = sum(r["train_s"] for rows in runs for r in rows if math.isfinite(r["train_s"]))
+    return steps / train_s if train_s > 0 else math.nan
 
 
 def _fmt(value: float, digits: int = 2) -> str:
@@ -646,7 +652,7 @@ def task_table(task: str, out: Path, steps: int, eval_freq: int) -> tuple[list[s
                 finals[name] = mean
         final_returns = list(returns_at(seeds, at[-1]).values())
         cells.append(f"{np.mean(final_returns):.1f} +- {np.std(final_returns):.1f}" if final_returns else "n/a")
-        cells.append(_fmt(float(np.mean([steps_per_second(rows) for rows in seeds.values()])), 0))
+        cells.append(_fmt(steps_per_second(list(seeds.values())), 0))
         reached = ", ".join(f"s{s} {int(rows[-1]['num_timesteps'])}" for s, rows in sorted(seeds.items()))
         cells.append(reached)
         lines.append("| " + " | ".join(cells) + " |")
