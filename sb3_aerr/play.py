@@ -219,11 +219,11 @@ def main(argv: list[str] | None = None) -> PlayResult:
     parser.add_argument("--stochastic", action="store_true", help="sample the actions (default: the policy's mode)")
     parser.add_argument("--device", default="cpu")
     args = parser.parse_args(argv)
-    if args.rooms < 1:
-        parser.error(f"--rooms must be >= 1, got {args.rooms}")
+    require_at_least(
+        parser, ("--rooms", args.rooms, 1), ("--seed", args.seed, 0), ("--render-size", args.render_size, 16)
+    )
     if args.video_rooms < 0 or ((args.video or args.strip) and args.video_rooms < 1):
         parser.error(f"--video-rooms must be >= 1 with --video or --strip, got {args.video_rooms}")
-    require_at_least(parser, ("--seed", args.seed, 0), ("--render-size", args.render_size, 16))
     if args.video and os.path.splitext(args.video)[1].lower() not in (".gif", ".mp4"):
         parser.error(f"--video {args.video}: the suffix must be .gif or .mp4")
     if args.strip and os.path.splitext(args.strip)[1].lower() != ".png":

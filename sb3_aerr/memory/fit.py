@@ -223,11 +223,15 @@ def main(argv: list[str] | None = None) -> None:
         "--release", default=None, help="also save a copy without optimizer state here, for sharing (see save_release)"
     )
     args = parser.parse_args(argv)
-    if args.updates is not None and args.updates < 1:
-        parser.error(f"--updates must be at least 1, got {args.updates}")
     if not args.minutes > 0:
         parser.error(f"--minutes must be positive, got {args.minutes}")
-    require_at_least(parser, ("--steps", args.steps, 1), ("--batch-size", args.batch_size, 1), ("--seed", args.seed, 0))
+    require_at_least(
+        parser,
+        ("--updates", args.updates, 1),
+        ("--steps", args.steps, 1),
+        ("--batch-size", args.batch_size, 1),
+        ("--seed", args.seed, 0),
+    )
     if not (np.isfinite(args.action_noise) and args.action_noise >= 0):
         parser.error(f"--action-noise must be a finite number >= 0, got {args.action_noise}")
     if not (np.isfinite(args.learning_rate) and args.learning_rate > 0):
