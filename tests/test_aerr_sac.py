@@ -6,6 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
@@ -325,6 +326,10 @@ def test_lag_net_arch_adds_hidden_layers_to_the_lag_heads_only(tmp_path):
 def test_bad_env_and_buffer():
     with pytest.raises(ValueError, match="Box action space"):
         SAC(AERRPolicy, gym.make("CartPole-v1"))
+    nothing_seen = BitMemoryEnv()
+    nothing_seen.observation_space = spaces.Dict({})
+    with pytest.raises(ValueError, match="empty Dict observation space"):
+        SAC(AERRPolicy, nothing_seen)
     with pytest.raises(ValueError, match="too small for the longest lag"):
         SAC(AERRPolicy, BitMemoryEnv(), buffer_size=20, policy_kwargs=dict(TINY, lags=(1, 8, 32)))
     model = SAC(AERRPolicy, BitMemoryEnv(), learning_starts=0, policy_kwargs=TINY)  # fine for a buffer filled first

@@ -197,6 +197,13 @@ def test_callback_copies_the_training_env_and_logs_at_the_end(tmp_path, monkeypa
         made[0].reset()
     model.learn(10, callback=callback, reset_num_timesteps=False)  # made again
     assert len(made) == 2 and callback.eval_env is None
+
+    def closed(*args, **kwargs):  # as a closed SubprocVecEnv answers (rl-zoo closes the env after training)
+        raise EOFError
+
+    monkeypatch.setattr(model.env, "get_attr", closed)
+    assert "recall" in callback.log_memory()  # after training: the spec read at the first learn()
+    assert len(made) == 3 and made[2].observation_space.shape == (36, 36, 1)
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     events = EventAccumulator(str(tmp_path))

@@ -52,7 +52,8 @@ class MemoryLogCallback(BaseCallback):
               controller: scripted
 
     :param env: an evaluation env (a Gymnasium env, not a VecEnv), a registered id, or ``None``:
-        a new env made from the training env's spec (its id and kwargs, e.g. the image size). An env
+        a new env made from the training env's spec (its id and kwargs, e.g. the image size; read once, when
+        training starts, so ``log_memory()`` still works once the training env is closed). An env
         the callback makes (from an id or the spec) is closed when training ends and made again by
         the next ``learn()`` or ``log_memory()`` (SB3's ``EventCallback`` does not pass on the end of
         training, so under ``EveryNTimesteps`` it stays open); an env passed in is left to its owner to close
@@ -97,6 +98,7 @@ class MemoryLogCallback(BaseCallback):
         self._env_kwargs = dict(env_kwargs or {})
         self.eval_env: gym.Env | None = None if isinstance(env, str) else env
         self._owns_env = self.eval_env is None  # made here: closed at the end of training
+        self._spec: gym.envs.registration.EnvSpec | None = None  # the training env's, once read
         self.every_n_steps = every_n_steps
         self.n_episodes = n_episodes
         self.max_steps_back = max_steps_back
@@ -118,11 +120,13 @@ class MemoryLogCallback(BaseCallback):
             if self._env_id is not None:
                 self.eval_env = gym.make(self._env_id, **self._env_kwargs)
             else:
-                spec = self.training_env.get_attr("spec", [0])[0]
-                if spec is None:
-                    raise ValueError("MemoryLogCallback: the training env has no spec to copy; pass env=")
-                # the registered env with its kwargs, without the wrappers added after gym.make (Monitor)
-                self.eval_env = gym.make(dataclasses.replace(spec, additional_wrappers=()))
+                if self._spec is None:  # read once: the training env may be closed by the next log_memory()
+                    spec = self.training_env.get_attr("spec", [0])[0]
+                    if spec is None:
+                        raise ValueError("MemoryLogCallback: the training env has no spec to copy; pass env=")
+                    # the registered env with its kwargs, without the wrappers added after gym.make (Monitor)
+                    self._spec = dataclasses.replace(spec, additional_wrappers=())
+                self.eval_env = gym.make(self._spec)
         return self.eval_env
 
     def _on_step(self) -> bool:

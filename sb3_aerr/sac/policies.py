@@ -569,6 +569,8 @@ class AERRPolicy(SACPolicy):
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"AERRPolicy needs a continuous Box action space, got {action_space}")
+        if isinstance(observation_space, spaces.Dict) and not observation_space.spaces:
+            raise ValueError("AERRPolicy needs an observation to encode, got an empty Dict observation space")
         defaults = space_defaults(observation_space, normalize_images)
         latent_dim, lags, obs_lags = resolve_lags(
             observation_space, latent_dim, lags, obs_lags, priors, normalize_images
