@@ -459,3 +459,38 @@ def test_curve_styles_differ_for_many_methods() -> None:
     assert len(set(styles)) == 40  # every method of a figure looks different
     assert styles[:10] == [(i, "-") for i in range(10)]  # the first ten: plain colours, solid
     assert styles[10] == (0, "--")
+
+
+class _Killed(Exception):
+    """Stands for the process being killed."""
+
+
+def _killed_on_call(monkeypatch: pytest.MonkeyPatch, name: str, call: int) -> None:
+    """Make ``bench.<name>`` raise on its ``call``-th call (the first is 1), as a kill there would stop the run."""
+    original, calls = getattr(bench, name), [0]
+
+    def wrapped(*args, **kwargs):
+        calls[0] += 1
+        if calls[0] == call:
+            raise _Killed(name)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(bench, name, wrapped)
+
+
+@pytest.mark.parametrize("name", ["write_rows", "save_checkpoint"])
+def test_a_run_killed_at_the_end_of_a_chunk_trains_it_again(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, name: str
+) -> None:
+    # Killed while writing the second row, or after it and before the second checkpoint: either way the
+    # resumed run starts from the first checkpoint and trains the second chunk again (a checkpoint
+    # without its row would be evaluated again with no training time, and read as a fast chunk).
+    spec = bench.RunSpec("Pendulum-P-v0", "sac_masked", 0, 200, 100, 1, tmp_path, params={"learning_starts": 50})
+    with monkeypatch.context() as patch:
+        _killed_on_call(patch, name, 2)
+        with pytest.raises(_Killed):
+            bench.run_one(spec)
+    assert bench.run_one(spec) == "Pendulum-P-v0 sac_masked seed 0: 200 steps"
+    rows = bench.read_rows(spec.directory / "evals.csv")
+    assert [(int(r["target"]), int(r["num_timesteps"])) for r in rows] == [(100, 100), (200, 200)]
+    assert rows[1]["train_s"] > 0.05 and rows[1]["steps_per_s"] < 10_000  # the chunk was trained, not skipped

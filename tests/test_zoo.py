@@ -469,6 +469,28 @@ def test_curves_train_resume_and_final_eval(tmp_path: Path, capsys: pytest.Captu
         curves.main([*common, "--final-eval", "1", "--plot"])
 
 
+def test_curves_run_killed_before_its_checkpoint_trains_the_turn_again(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from sb3_aerr.bench import curves
+
+    common = ["--methods", "sac_shared", "--seeds", "0", "--eval-episodes", "1", "--out", str(tmp_path)]
+    curves.main([*common, "--steps", "300", "--eval-freq", "300"])
+    original = curves._write_rows
+
+    def killed(*args, **kwargs):  # the process killed as it writes the second turn's row
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as patch:
+        patch.setattr(curves, "_write_rows", killed)
+        with pytest.raises(KeyboardInterrupt):
+            curves.main([*common, "--steps", "600", "--eval-freq", "300"])
+    assert curves._write_rows is original
+    curves.main([*common, "--steps", "600", "--eval-freq", "300"])  # from the first checkpoint: trains turn 2 again
+    rows = curves.load_curves(tmp_path)["sac_shared"][0]
+    assert [row["steps"] for row in rows] == [501, 1002]  # no turn without its row
+
+
 def test_curves_stop_rule_one_env_and_several() -> None:
     from sb3_aerr.bench import curves
 

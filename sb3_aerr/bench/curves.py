@@ -21,11 +21,12 @@ configurations ``python -m sb3_aerr.train`` uses:
 
 All runs advance in turns, ``--eval-freq`` steps at a time, so that at any moment they have
 similar step counts. After each turn a run is evaluated (``--eval-episodes`` deterministic
-episodes), checkpointed (``model.zip`` and ``replay_buffer.pkl`` in ``OUT/METHOD/seedS/``) and
-one row is appended to ``OUT/METHOD/seedS/evals.csv``. With one env, training stops on the first
+episodes), one row is appended to ``OUT/METHOD/seedS/evals.csv`` and then it is checkpointed
+(``model.zip`` and ``replay_buffer.pkl`` in ``OUT/METHOD/seedS/``). With one env, training stops on the first
 step of a new episode, so that a checkpoint never holds half an episode (with ``n_envs`` > 1 in
 ``--params``, at the step count: the cut episodes are closed). Each turn starts new episodes, as a
-run started again does: it continues from its checkpoint (rows past it are dropped). Tensorboard
+run started again does: it continues from its checkpoint (rows past it are dropped, so a run killed
+between its row and its checkpoint trains that turn again). Tensorboard
 logs go to ``OUT/tb``.
 
 A variant of a method is named by ``--tag`` and configured by ``--params`` (rl_zoo3's
@@ -472,7 +473,6 @@ def advance(run: Run, target: int, eval_episodes: int) -> None:
         # The stop dropped a step the envs took: start fresh episodes next time, as a resumed run does.
         run.model._last_obs = None
     result = evaluate(run.model, run.eval_env, eval_episodes)
-    save_checkpoint(run.model, run.directory)
     run.wall_s += time.time() - start
     success_buffer: Sequence[bool] = run.model.ep_success_buffer or []
     row = {
@@ -484,7 +484,10 @@ def advance(run: Run, target: int, eval_episodes: int) -> None:
         **result,
     }
     run.rows.append(row)
+    # The row first: a run killed before its checkpoint drops the row on resume (it is past the checkpoint)
+    # and trains the turn again, instead of keeping the checkpoint without its row.
     _write_rows(run.directory / "evals.csv", run.rows)
+    save_checkpoint(run.model, run.directory)
     if all(row["success_rate"] > earlier["success_rate"] for earlier in run.rows[:-1]):
         # As SB3's EvalCallback keeps best_model.zip; its evaluation is the row with these steps.
         shutil.copyfile(run.directory / "model.zip", run.directory / "best_model.tmp.zip")

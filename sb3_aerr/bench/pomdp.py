@@ -26,13 +26,14 @@ Each run, a (task, method, seed), trains in chunks of ``--eval-freq`` steps (``l
 reset_num_timesteps=False)``). After each chunk it plays ``--eval-episodes`` deterministic
 episodes with SB3's ``evaluate_policy`` (which carries the recurrent state of RecurrentPPO and
 AERRPolicy) on held-out env seeds (from 1000000, the same for every method, seed and
-evaluation; training seeds must be below), checkpoints ``model.zip`` (and ``replay_buffer.pkl``
-for off-policy methods) and appends a row to ``OUT/TASK/METHOD[+TAG]/seedS/evals.csv``:
+evaluation; training seeds must be below), appends a row to ``OUT/TASK/METHOD[+TAG]/seedS/evals.csv``
+and then checkpoints ``model.zip`` (and ``replay_buffer.pkl`` for off-policy methods). The row holds
 the chunk's ``target`` budget, ``num_timesteps``, ``mean_return``, ``std_return``, ``elapsed_s``
 (training and evaluation so far), ``train_s`` and ``steps_per_s`` (env steps per second of the
 chunk's training, gradient steps included) and, for AERR-SAC, the chunk's mean of each ``aerr/*``
 scalar of its logger (``aerr/staleness``, ``aerr/latent_norm``, the loss terms...). A run started
-again continues from its checkpoint (rows past it are dropped); its envs start new episodes. A model
+again continues from its checkpoint (rows past it are dropped, so a run killed between its row and its
+checkpoint trains that chunk again); its envs start new episodes. A model
 whose replay buffer is missing or from another checkpoint is refused, naming the folder.
 
 The returns of uniformly random actions (20 episodes, env seeds from 2000000) are cached in
@@ -489,7 +490,6 @@ def run_one(spec: RunSpec) -> str:
                 scalars.collect()
             train_s = time.time() - start
             returns = evaluate(model, eval_env, spec.eval_episodes)
-            save_checkpoint(model, directory)
             elapsed += time.time() - start
             trained = model.num_timesteps - steps_before
             row = {
@@ -504,7 +504,10 @@ def run_one(spec: RunSpec) -> str:
                 **scalars.means(),
             }
             rows.append(row)
+            # The row first: a run killed before its checkpoint drops the row on resume (it is past the
+            # checkpoint) and trains the chunk again, instead of keeping the checkpoint without its row.
             write_rows(directory / "evals.csv", rows, _fields(rows))
+            save_checkpoint(model, directory)
             print(
                 f"{prefix}: {model.num_timesteps:7d} steps  return {row['mean_return']:9.1f} "
                 f"+- {row['std_return']:7.1f}  {row['steps_per_s']:7.1f} steps/s  {elapsed:7.0f} s",
