@@ -33,6 +33,18 @@ def test_pendulum_p_model_scores_as_stated(path: Path):
     assert mean_return >= -350, mean_return  # the issue's bar; README: -122.6 on this machine
 
 
+@pytest.mark.parametrize("path", [p for p in FILES if "LunarLanderContinuous-P" in p.name], ids=lambda p: p.name)
+def test_lunar_lander_p_model_lands_as_stated(path: Path):
+    import envs  # noqa: F401  (registers LunarLanderContinuous-P-v0)
+
+    model = SAC.load(path, device="cpu")
+    env = make_vec_env("LunarLanderContinuous-P-v0", n_envs=1, seed=1_000_000)  # the benchmark's evaluation seeds
+    mean_return, _ = evaluate_policy(model, env, n_eval_episodes=5, deterministic=True)
+    # README: 266.8 over 10 episodes (264 over these 5) on this machine; 200 is where LunarLander counts as
+    # solved, and a policy that hovers scores below 0 (full-state SAC with SB3's settings: about -20).
+    assert mean_return >= 200, mean_return
+
+
 @pytest.mark.parametrize("path", [p for p in FILES if p.name.startswith("aerr_memory_")], ids=lambda p: p.name)
 def test_memory_model_recalls_as_stated(path: Path):
     """Recall from the last step of held-out scripted episodes, lag jumps and step by step (README: the table)."""
