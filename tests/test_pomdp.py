@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import math
 import subprocess
 import sys
 import warnings
@@ -483,8 +484,9 @@ def test_a_run_killed_at_the_end_of_a_chunk_trains_it_again(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, name: str
 ) -> None:
     # Killed while writing the second row, or after it and before the second checkpoint: either way the
-    # resumed run starts from the first checkpoint and trains the second chunk again (a checkpoint
-    # without its row would be evaluated again with no training time, and read as a fast chunk).
+    # resumed run starts from the first checkpoint and trains the second chunk again. The first case tells
+    # the orders apart (checkpointing first left a checkpoint without its row, evaluated again on resume with
+    # no training time: steps_per_s nan); the second checks that a row past the checkpoint is dropped.
     spec = bench.RunSpec("Pendulum-P-v0", "sac_masked", 0, 200, 100, 1, tmp_path, params={"learning_starts": 50})
     with monkeypatch.context() as patch:
         _killed_on_call(patch, name, 2)
@@ -493,4 +495,4 @@ def test_a_run_killed_at_the_end_of_a_chunk_trains_it_again(
     assert bench.run_one(spec) == "Pendulum-P-v0 sac_masked seed 0: 200 steps"
     rows = bench.read_rows(spec.directory / "evals.csv")
     assert [(int(r["target"]), int(r["num_timesteps"])) for r in rows] == [(100, 100), (200, 200)]
-    assert rows[1]["train_s"] > 0.05 and rows[1]["steps_per_s"] < 10_000  # the chunk was trained, not skipped
+    assert math.isfinite(rows[1]["steps_per_s"])  # the chunk was trained, not only evaluated again

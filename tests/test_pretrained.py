@@ -35,6 +35,8 @@ def test_pendulum_p_model_scores_as_stated(path: Path):
 
 @pytest.mark.parametrize("path", [p for p in FILES if "LunarLanderContinuous-P" in p.name], ids=lambda p: p.name)
 def test_lunar_lander_p_model_lands_as_stated(path: Path):
+    pytest.importorskip("Box2D")  # LunarLander comes with the pomdp extra
+    pytest.importorskip("pygame")
     import envs  # noqa: F401  (registers LunarLanderContinuous-P-v0)
 
     model = SAC.load(path, device="cpu")

@@ -469,26 +469,33 @@ def test_curves_train_resume_and_final_eval(tmp_path: Path, capsys: pytest.Captu
         curves.main([*common, "--final-eval", "1", "--plot"])
 
 
+@pytest.mark.parametrize("name", ["_write_rows", "save_checkpoint"])
 def test_curves_run_killed_before_its_checkpoint_trains_the_turn_again(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], name: str
 ) -> None:
+    # Killed as it writes the second turn's row (checkpointing first, the old order, lost that row for
+    # good), or after the row and before the checkpoint (the row, past the checkpoint, is dropped on resume).
     from sb3_aerr.bench import curves
 
     common = ["--methods", "sac_shared", "--seeds", "0", "--eval-episodes", "1", "--out", str(tmp_path)]
     curves.main([*common, "--steps", "300", "--eval-freq", "300"])
-    original = curves._write_rows
+    original = getattr(curves, name)
 
-    def killed(*args, **kwargs):  # the process killed as it writes the second turn's row
+    def killed(*args, **kwargs):
         raise KeyboardInterrupt
 
     with monkeypatch.context() as patch:
-        patch.setattr(curves, "_write_rows", killed)
+        patch.setattr(curves, name, killed)
         with pytest.raises(KeyboardInterrupt):
             curves.main([*common, "--steps", "600", "--eval-freq", "300"])
-    assert curves._write_rows is original
+    assert getattr(curves, name) is original
+    if name == "save_checkpoint":
+        assert [row["steps"] for row in curves.load_curves(tmp_path)["sac_shared"][0]] == [501, 1002]  # on disk
+    capsys.readouterr()
     curves.main([*common, "--steps", "600", "--eval-freq", "300"])  # from the first checkpoint: trains turn 2 again
     rows = curves.load_curves(tmp_path)["sac_shared"][0]
-    assert [row["steps"] for row in rows] == [501, 1002]  # no turn without its row
+    assert [row["steps"] for row in rows] == [501, 1002]  # every turn with its row, none past the checkpoint
+    assert "sac_shared seed 0: resumed at 501 steps" in capsys.readouterr().out
 
 
 def test_curves_stop_rule_one_env_and_several() -> None:

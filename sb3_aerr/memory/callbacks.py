@@ -52,8 +52,8 @@ class MemoryLogCallback(BaseCallback):
               controller: scripted
 
     :param env: an evaluation env (a Gymnasium env, not a VecEnv), a registered id, or ``None``:
-        a new env made from the training env's spec (its id and kwargs, e.g. the image size; read once, when
-        training starts, so ``log_memory()`` still works once the training env is closed). An env
+        a new env made from the training env's spec (its id and kwargs, e.g. the image size; read when
+        training starts, so ``log_memory()`` after training still works once the training env is closed). An env
         the callback makes (from an id or the spec) is closed when training ends and made again by
         the next ``learn()`` or ``log_memory()`` (SB3's ``EventCallback`` does not pass on the end of
         training, so under ``EveryNTimesteps`` it stays open); an env passed in is left to its owner to close
@@ -112,6 +112,7 @@ class MemoryLogCallback(BaseCallback):
 
     def _init_callback(self) -> None:
         aerr_policy(self.model)  # a clear error for a model without AERR
+        self._spec = None  # read again from this training env (the model may be another, or its env set anew)
         self._make_env()
 
     def _make_env(self) -> gym.Env:
