@@ -1,7 +1,7 @@
 """Replay buffer of AERR: single time steps with stored latents that updates refresh (paper, section 4)."""
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
@@ -16,6 +16,18 @@ from sb3_aerr.common.type_aliases import AERREncoderInputs, AERRReplayBufferSamp
 # Row counter of a row never written: far from any real counter minus a lag.
 _UNWRITTEN = np.iinfo(np.int64).min // 2
 RECALL_DRAWS: tuple[str, ...] = ("lags", "steps")
+
+
+class _OneStep(NamedTuple):
+    """The one-step fields of sampled steps, as tensors: what the TD target reads with ``n_steps=1``."""
+
+    rewards: th.Tensor  # R_t [B, 1]
+    dones: th.Tensor  # terminated at t [B, 1]
+    next_observations: TensorObs  # O_{t+1}
+    actions: th.Tensor  # A_t [B, A], the previous action of t + 1
+    next_context: th.Tensor  # Z_{t+1-k} [B, L, D]
+    next_context_mask: th.Tensor  # [B, L]
+    next_in_buffer: np.ndarray  # whether t + 1 is a stored row [B]
 
 
 class AERRReplayBuffer(ReplayBuffer):
@@ -460,79 +472,26 @@ class AERRReplayBuffer(ReplayBuffer):
             raise ValueError("some requested steps have no stored successor")
         context, mask, known = self.context(rows, envs, 0)
         next_context, next_mask, _ = self.context(rows, envs, 1)
-        past_obs, past_known = None, None
-        past_known_np = mask[:, self._obs_lag_index]  # [B, Lo]: O_{t-k} stored in the same episode
-        if self._recall_vectors:
-            lag_rows = (rows[:, None] - self.lags[self._obs_lag_index][None, :]) % self.buffer_size  # [B, Lo]
-            past = self._normalize_obs(self.observations_at(lag_rows.ravel(), np.repeat(envs, len(self.obs_lags))), env)
-            flat = np.concatenate(
-                [
-                    part.reshape(len(rows), len(self.obs_lags), -1)
-                    for key, part in self._split(past).items()
-                    if (key or OBS_KEY) not in self._recall_images
-                ],
-                axis=-1,
-            )  # [B, Lo, O]
-            past_obs = self.to_torch((flat * past_known_np[..., None]).astype(np.float32))
-            past_known = self.to_torch(past_known_np.astype(np.float32))
-        past_images, past_image_lags, past_image_steps, past_images_known = None, None, None, None
-        if self._recall_images:
-            if self.recall_draw == "lags":  # one stored lag a sample, uniformly among those in the same episode
-                n_stored = past_known_np.sum(1)  # [B]
-                draw = np.floor(np.random.random(len(rows)) * n_stored)  # [B], in [0, n_stored)
-                choice = np.argmax(np.cumsum(past_known_np, 1) > draw[:, None], axis=1)  # [B], position in obs_lags
-                drawn = n_stored > 0
-                choice[~drawn] = 0
-                steps = self.lags[self._obs_lag_index][choice]  # [B]
-            else:  # one step back s a sample, uniformly in 1 .. the longest obs lag, stored in the same episode
-                back = np.arange(1, max(self.obs_lags) + 1)  # 1 .. the longest obs lag [S]
-                stored = np.cumprod(self._steps_back(rows, envs, back)[2], axis=1).sum(1)  # [B], back to a gap
-                steps = 1 + np.floor(np.random.random(len(rows)) * stored).astype(np.int64)  # [B], in [1, stored]
-                drawn = stored > 0
-                steps[~drawn] = 1
-                choice = np.zeros(len(rows), dtype=np.int64)
-            frame_rows = (rows - steps) % self.buffer_size  # [B]
-            frames = self._split(self._normalize_obs(self.observations_at(frame_rows, envs), env))
-            past_images = {
-                key or OBS_KEY: self.to_torch(value * drawn.reshape(-1, *([1] * (value.ndim - 1))).astype(value.dtype))
-                for key, value in frames.items()
-                if (key or OBS_KEY) in self._recall_images
-            }
-            past_image_lags = th.as_tensor(choice, dtype=th.long, device=self.device)
-            past_image_steps = th.as_tensor(steps, dtype=th.long, device=self.device)
-            past_images_known = self.to_torch(drawn.astype(np.float32))
+        past_known = mask[:, self._obs_lag_index]  # [B, Lo]: O_{t-k} stored in the same episode
+        past_obs, past_obs_known = self._past_vector_targets(rows, envs, past_known, env)
+        past_images, past_image_lags, past_image_steps, past_images_known = self._past_image_targets(
+            rows, envs, past_known, env
+        )
         obs = self._normalize_obs(self.observations_at(rows, envs), env)
         next_obs = self._normalize_obs(self.next_observations_at(rows, envs), env)
         firsts = (self.episode_steps[rows, envs] == 0).astype(np.float32)
         ages = (self.n_adds - 1 - self.latent_written_at[rows, envs]).astype(np.float32)
         rewards = np.asarray(self._normalize_reward(self.rewards[rows, envs].reshape(-1, 1), env), dtype=np.float32)
-        rewards_t = self.to_torch(rewards)
-        dones = self.to_torch(self.terminated[rows, envs].astype(np.float32).reshape(-1, 1))
-        next_obs_t = self._obs_to_torch(next_obs)
-        next_context_t = self.to_torch(next_context)
-        next_mask_t = self.to_torch(next_mask.astype(np.float32))
-        actions = self.to_torch(self.actions[rows, envs])
-        next_in_buffer = ~self.episode_ends[rows, envs]
-        if self.n_steps == 1:  # the bootstrap step is t + 1: the one-step fields
-            returns, boot_dones, boot_obs, boot_prev_actions = rewards_t, dones, next_obs_t, actions
-            boot_context, boot_mask, boot_in_buffer = next_context_t, next_mask_t, next_in_buffer
-            lengths = np.ones(len(rows), dtype=np.int64)
-        else:
-            lengths = self.n_step_lengths(rows, envs)  # m [B]
-            window = (rows[:, None] + np.arange(self.n_steps)[None, :]) % self.buffer_size  # [B, n]
-            in_window = np.arange(self.n_steps)[None, :] < lengths[:, None]  # [B, n]
-            window_rewards = np.asarray(self._normalize_reward(self.rewards[window, envs[:, None]], env))  # [B, n]
-            weights = (self.gamma ** np.arange(self.n_steps))[None, :] * in_window  # [B, n]
-            returns = self.to_torch((window_rewards * weights).sum(1, keepdims=True).astype(np.float32))
-            last = (rows + lengths - 1) % self.buffer_size  # the window's last step s - 1 [B]
-            boot_dones = self.to_torch(self.terminated[last, envs].astype(np.float32).reshape(-1, 1))
-            boot_obs = self._obs_to_torch(self._normalize_obs(self.next_observations_at(last, envs), env))
-            boot_prev_actions = self.to_torch(self.actions[last, envs])
-            context_s, mask_s, _ = self.context(last, envs, 1)
-            boot_context, boot_mask = self.to_torch(context_s), self.to_torch(mask_s.astype(np.float32))
-            boot_in_buffer = ~self.episode_ends[last, envs]
-        discounts = self.to_torch((self.gamma**lengths).astype(np.float32).reshape(-1, 1))
-        fresh = self.to_torch((self.lags[None, :] == lengths[:, None]).astype(np.float32))  # [B, L]
+        one_step = _OneStep(
+            rewards=self.to_torch(rewards),
+            dones=self.to_torch(self.terminated[rows, envs].astype(np.float32).reshape(-1, 1)),
+            next_observations=self._obs_to_torch(next_obs),
+            actions=self.to_torch(self.actions[rows, envs]),
+            next_context=self.to_torch(next_context),
+            next_context_mask=self.to_torch(next_mask.astype(np.float32)),
+            next_in_buffer=~self.episode_ends[rows, envs],
+        )
+        boot = self._bootstrap_fields(rows, envs, one_step, env)
         return AERRReplayBufferSamples(
             observations=self._obs_to_torch(obs),
             prev_actions=self.to_torch(self.prev_actions[rows, envs]),
@@ -541,33 +500,146 @@ class AERRReplayBuffer(ReplayBuffer):
             context_mask=self.to_torch(mask.astype(np.float32)),
             context_known=self.to_torch(known.astype(np.float32)),
             latents=self.to_torch(self.latents[rows, envs]),
-            actions=actions,
-            rewards=rewards_t,
-            dones=dones,
-            next_observations=next_obs_t,
-            next_context=next_context_t,
-            next_context_mask=next_mask_t,
+            actions=one_step.actions,
+            rewards=one_step.rewards,
+            dones=one_step.dones,
+            next_observations=one_step.next_observations,
+            next_context=one_step.next_context,
+            next_context_mask=one_step.next_context_mask,
             latent_ages=self.to_torch(ages),
             positions=rows,
             env_indices=envs,
-            next_in_buffer=next_in_buffer,
+            next_in_buffer=one_step.next_in_buffer,
             past_observations=past_obs,
-            past_observations_known=past_known,
+            past_observations_known=past_obs_known,
             past_images=past_images,
             past_image_lags=past_image_lags,
             past_image_steps=past_image_steps,
             past_images_known=past_images_known,
-            returns=returns,
-            discounts=discounts,
-            bootstrap_dones=boot_dones,
-            bootstrap_observations=boot_obs,
-            bootstrap_prev_actions=boot_prev_actions,
-            bootstrap_context=boot_context,
-            bootstrap_context_mask=boot_mask,
-            bootstrap_fresh=fresh,
-            bootstrap_positions=(rows + lengths) % self.buffer_size,
-            bootstrap_in_buffer=boot_in_buffer,
+            **boot,
         )
+
+    def _past_vector_targets(
+        self, rows: np.ndarray, envs: np.ndarray, past_known: np.ndarray, env: VecNormalize | None
+    ) -> tuple[th.Tensor | None, th.Tensor | None]:
+        """
+        The recall terms' vector targets: the vector parts of ``O_{t-k}`` at each of ``obs_lags``, zero where
+        not stored in the same episode, and that mask (``None, None`` without vector recall).
+
+        :param rows: buffer rows of the steps, [B]
+        :param envs: env columns of the steps, [B]
+        :param past_known: ``[B, Lo]`` whether ``O_{t-k}`` is stored in the same episode
+        :param env: a ``VecNormalize`` for the observations, or ``None``
+        :return: ``[B, Lo, O]`` and ``[B, Lo]``
+        """
+        if not self._recall_vectors:
+            return None, None
+        lag_rows = (rows[:, None] - self.lags[self._obs_lag_index][None, :]) % self.buffer_size  # [B, Lo]
+        past = self._normalize_obs(self.observations_at(lag_rows.ravel(), np.repeat(envs, len(self.obs_lags))), env)
+        flat = np.concatenate(
+            [
+                part.reshape(len(rows), len(self.obs_lags), -1)
+                for key, part in self._split(past).items()
+                if (key or OBS_KEY) not in self._recall_images
+            ],
+            axis=-1,
+        )  # [B, Lo, O]
+        return (
+            self.to_torch((flat * past_known[..., None]).astype(np.float32)),
+            self.to_torch(past_known.astype(np.float32)),
+        )
+
+    def _past_image_targets(
+        self, rows: np.ndarray, envs: np.ndarray, past_known: np.ndarray, env: VecNormalize | None
+    ) -> tuple[dict[str, th.Tensor] | None, th.Tensor | None, th.Tensor | None, th.Tensor | None]:
+        """
+        The recall terms' image targets: one past frame of each image part a sample, drawn as ``recall_draw``
+        says, zero where none is stored in the same episode (all ``None`` without image recall).
+
+        :param rows: buffer rows of the steps, [B]
+        :param envs: env columns of the steps, [B]
+        :param past_known: ``[B, Lo]`` whether ``O_{t-k}`` is stored in the same episode, at each of ``obs_lags``
+        :param env: a ``VecNormalize`` for the observations, or ``None``
+        :return: the frames by key ``[B, ...]``, the drawn position in ``obs_lags`` ``[B]`` (0 with
+            ``recall_draw="steps"``), the steps back ``[B]``, and whether a frame was drawn ``[B]``
+        """
+        if not self._recall_images:
+            return None, None, None, None
+        if self.recall_draw == "lags":  # one stored lag a sample, uniformly among those in the same episode
+            n_stored = past_known.sum(1)  # [B]
+            draw = np.floor(np.random.random(len(rows)) * n_stored)  # [B], in [0, n_stored)
+            choice = np.argmax(np.cumsum(past_known, 1) > draw[:, None], axis=1)  # [B], position in obs_lags
+            drawn = n_stored > 0
+            choice[~drawn] = 0
+            steps = self.lags[self._obs_lag_index][choice]  # [B]
+        else:  # one step back s a sample, uniformly in 1 .. the longest obs lag, stored in the same episode
+            back = np.arange(1, max(self.obs_lags) + 1)  # 1 .. the longest obs lag [S]
+            stored = np.cumprod(self._steps_back(rows, envs, back)[2], axis=1).sum(1)  # [B], back to a gap
+            steps = 1 + np.floor(np.random.random(len(rows)) * stored).astype(np.int64)  # [B], in [1, stored]
+            drawn = stored > 0
+            steps[~drawn] = 1
+            choice = np.zeros(len(rows), dtype=np.int64)
+        frame_rows = (rows - steps) % self.buffer_size  # [B]
+        frames = self._split(self._normalize_obs(self.observations_at(frame_rows, envs), env))
+        images = {
+            key or OBS_KEY: self.to_torch(value * drawn.reshape(-1, *([1] * (value.ndim - 1))).astype(value.dtype))
+            for key, value in frames.items()
+            if (key or OBS_KEY) in self._recall_images
+        }
+        return (
+            images,
+            th.as_tensor(choice, dtype=th.long, device=self.device),
+            th.as_tensor(steps, dtype=th.long, device=self.device),
+            self.to_torch(drawn.astype(np.float32)),
+        )
+
+    def _bootstrap_fields(
+        self, rows: np.ndarray, envs: np.ndarray, one_step: _OneStep, env: VecNormalize | None
+    ) -> dict[str, Any]:
+        """
+        The TD target's fields (``AERRReplayBufferSamples``' ``returns`` to ``bootstrap_in_buffer``): the
+        ``n_steps``-step return up to the bootstrap step ``s`` (the window stops at the episode's end) and
+        ``s``'s observation, previous action and context. With one-step targets, ``s = t + 1``: the one-step fields.
+
+        :param rows: buffer rows of the steps, [B]
+        :param envs: env columns of the steps, [B]
+        :param one_step: the step's one-step fields
+        :param env: a ``VecNormalize`` for observations and rewards, or ``None``
+        """
+        if self.n_steps == 1:  # the bootstrap step is t + 1: the one-step fields
+            lengths = np.ones(len(rows), dtype=np.int64)
+            fields = dict(
+                returns=one_step.rewards,
+                bootstrap_dones=one_step.dones,
+                bootstrap_observations=one_step.next_observations,
+                bootstrap_prev_actions=one_step.actions,
+                bootstrap_context=one_step.next_context,
+                bootstrap_context_mask=one_step.next_context_mask,
+                bootstrap_in_buffer=one_step.next_in_buffer,
+            )
+        else:
+            lengths = self.n_step_lengths(rows, envs)  # m [B]
+            window = (rows[:, None] + np.arange(self.n_steps)[None, :]) % self.buffer_size  # [B, n]
+            in_window = np.arange(self.n_steps)[None, :] < lengths[:, None]  # [B, n]
+            window_rewards = np.asarray(self._normalize_reward(self.rewards[window, envs[:, None]], env))  # [B, n]
+            weights = (self.gamma ** np.arange(self.n_steps))[None, :] * in_window  # [B, n]
+            last = (rows + lengths - 1) % self.buffer_size  # the window's last step s - 1 [B]
+            context_s, mask_s, _ = self.context(last, envs, 1)
+            fields = dict(
+                returns=self.to_torch((window_rewards * weights).sum(1, keepdims=True).astype(np.float32)),
+                bootstrap_dones=self.to_torch(self.terminated[last, envs].astype(np.float32).reshape(-1, 1)),
+                bootstrap_observations=self._obs_to_torch(
+                    self._normalize_obs(self.next_observations_at(last, envs), env)
+                ),
+                bootstrap_prev_actions=self.to_torch(self.actions[last, envs]),
+                bootstrap_context=self.to_torch(context_s),
+                bootstrap_context_mask=self.to_torch(mask_s.astype(np.float32)),
+                bootstrap_in_buffer=~self.episode_ends[last, envs],
+            )
+        fields["discounts"] = self.to_torch((self.gamma**lengths).astype(np.float32).reshape(-1, 1))
+        fields["bootstrap_fresh"] = self.to_torch((self.lags[None, :] == lengths[:, None]).astype(np.float32))  # [B, L]
+        fields["bootstrap_positions"] = (rows + lengths) % self.buffer_size
+        return fields
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> AERRReplayBufferSamples:  # type: ignore[override]
         envs = np.random.randint(0, self.n_envs, size=len(batch_inds))
