@@ -40,6 +40,53 @@ def _require_forward(policy: Any) -> None:
         )
 
 
+def _recorded_actions(start: Any, at: int, horizon: int, action_dim: int) -> np.ndarray:
+    """The ``horizon`` recorded actions after step ``at`` of each episode in ``start``, ``[B, H, A]``."""
+    records = [start] if isinstance(start, EpisodeRecord) else start
+    if not isinstance(records, list | tuple) or not all(isinstance(r, EpisodeRecord) for r in records):
+        raise ValueError('actions="record" needs start to be an EpisodeRecord or a list of them')
+    rows = []
+    for record in records:
+        first = at % record.length
+        if first + horizon > record.length:
+            raise ValueError(f"a recorded episode of {record.length} steps has no {horizon} actions after step {at}")
+        rows.append(record.actions[first : first + horizon])
+    return np.stack(rows) if rows else np.zeros((0, horizon, action_dim), np.float32)
+
+
+def _start_latents(
+    policy: Any, start: Any, at: int, n_starts: int, n_samples: int, sample: bool
+) -> tuple[th.Tensor, int]:
+    """
+    The starting latents, each repeated ``n_samples`` times, ``[B * N, D]``, and the number of starts ``B``:
+    ``start``'s latents (:func:`~sb3_aerr.memory.episodes.as_latents`), or for ``start=None`` ``n_starts``
+    draws of ``Z_0`` from the forward prior at an episode start, ``p(Z_0 | z_init)`` (its mean if not ``sample``).
+    """
+    aerr, device = policy.aerr, policy.device
+    if start is not None:
+        latents = as_latents(policy, start, at)
+        return th.as_tensor(latents, device=device).repeat_interleave(n_samples, dim=0), latents.shape[0]
+    if n_starts < 1:
+        raise ValueError(f"n_starts must be >= 1, got {n_starts}")
+    n = n_starts * n_samples
+    zeros = th.zeros((n, aerr.latent_dim), device=device)
+    first = aerr.forward_prior(zeros, th.zeros(n, device=device), th.zeros((n, aerr.action_dim), device=device))
+    return first.mean + (first.log_std.exp() * th.randn_like(first.mean) if sample else 0.0), n_starts
+
+
+def _given_actions(actions: Any, batch: int, horizon: int, action_dim: int) -> th.Tensor:
+    """Scaled actions given as ``[H, A]`` (the same for every start) or ``[B, H, A]``, as a ``[B, H, A]`` tensor."""
+    array = np.asarray(actions, dtype=np.float32)
+    if array.ndim == 2:
+        array = np.broadcast_to(array, (batch, *array.shape)).copy()
+    if array.shape != (batch, horizon, action_dim):
+        raise ValueError(
+            f"actions have shape {np.asarray(actions).shape}, expected ({horizon}, {action_dim}) or "
+            f"({batch}, {horizon}, {action_dim}) (scaled to [-1, 1])"
+        )
+    return th.as_tensor(array)
+
+
 def imagine(
     model: Any,
     start: Any = None,
@@ -84,18 +131,7 @@ def imagine(
     use_policy = isinstance(actions, str) and actions == "policy"
     observer = actions if callable(actions) else None  # a policy on the imagined observations
     if isinstance(actions, str) and actions == "record":
-        records = [start] if isinstance(start, EpisodeRecord) else start
-        if not isinstance(records, list | tuple) or not all(isinstance(r, EpisodeRecord) for r in records):
-            raise ValueError('actions="record" needs start to be an EpisodeRecord or a list of them')
-        rows = []
-        for record in records:
-            first = at % record.length
-            if first + horizon > record.length:
-                raise ValueError(
-                    f"a recorded episode of {record.length} steps has no {horizon} actions after step {at}"
-                )
-            rows.append(record.actions[first : first + horizon])
-        actions = np.stack(rows) if rows else np.zeros((0, horizon, action_dim), np.float32)
+        actions = _recorded_actions(start, at, horizon, action_dim)
     elif isinstance(actions, str) and not use_policy:
         raise ValueError(f'actions must be an array, "policy", "record" or None, got {actions!r}')
     if actions is None and aerr.forward_uses_action:
@@ -105,29 +141,11 @@ def imagine(
         )
     with seeded(seed), th.no_grad():
         device = policy.device
-        if start is None:
-            if n_starts < 1:
-                raise ValueError(f"n_starts must be >= 1, got {n_starts}")
-            batch = n_starts
-            zeros = th.zeros((batch * n_samples, aerr.latent_dim), device=device)
-            no_prev = th.zeros(batch * n_samples, device=device)
-            first = aerr.forward_prior(zeros, no_prev, th.zeros((batch * n_samples, action_dim), device=device))
-            z = first.mean + (first.log_std.exp() * th.randn_like(first.mean) if sample else 0.0)  # Z_0 [B * N, D]
-        else:
-            latents = as_latents(policy, start, at)
-            batch = latents.shape[0]
-            z = th.as_tensor(latents, device=device).repeat_interleave(n_samples, dim=0)  # [B * N, D]
+        z, batch = _start_latents(policy, start, at, n_starts, n_samples, sample)  # Z_t [B * N, D]
         given: th.Tensor | None = None
         if actions is not None and not use_policy and observer is None:
-            array = np.asarray(actions, dtype=np.float32)
-            if array.ndim == 2:
-                array = np.broadcast_to(array, (batch, *array.shape)).copy()
-            if array.shape != (batch, horizon, action_dim):
-                raise ValueError(
-                    f"actions have shape {np.asarray(actions).shape}, expected ({horizon}, {action_dim}) or "
-                    f"({batch}, {horizon}, {action_dim}) (scaled to [-1, 1])"
-                )
-            given = th.as_tensor(array, device=device).repeat_interleave(n_samples, dim=0)  # [B * N, H, A]
+            given = _given_actions(actions, batch, horizon, action_dim).to(device)
+            given = given.repeat_interleave(n_samples, dim=0)  # [B * N, H, A]
         ones = th.ones(z.shape[0], device=device)
         path, taken = [z], []
         for h in range(horizon):
@@ -146,8 +164,7 @@ def imagine(
             path.append(z)
             taken.append(action)
         stacked = th.stack(path, dim=1)  # [B * N, H + 1, D]
-        flat = stacked.flatten(0, 1)
-        decoded = aerr.decode(flat)
+        decoded = aerr.decode(stacked.flatten(0, 1))
         observations = {
             key: value.reshape(batch, n_samples, horizon + 1, *value.shape[1:])
             for key, value in decoded_to_numpy(policy, decoded.observations).items()
