@@ -112,6 +112,29 @@ def test_conv_layers_given_twice_must_agree():
     assert isinstance(model.policy, AERRPolicy)
 
 
+def test_a_subclass_of_the_image_trunk_shares_the_layers_with_the_decoder():
+    class Trunk(AERRCnnExtractor):
+        pass
+
+    model = tiny_image_model(
+        conv_layers=STRIDE2,
+        features_extractor_class=Trunk,
+        features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4, 4)),
+        image_channels=(4, 4, 4, 4),
+    )
+    trunk_convs = [m for m in model.policy.aerr.trunk.cnn if isinstance(m, th.nn.Conv2d)]
+    deconv = [m for m in model.policy.aerr.observation_heads["obs"].deconv if isinstance(m, th.nn.ConvTranspose2d)]
+    assert isinstance(model.policy.aerr.trunk, Trunk)
+    assert [c.stride[0] for c in trunk_convs] == [2, 2, 2, 2] and [c.stride[0] for c in deconv] == [2, 2, 2]
+    with pytest.raises(ValueError, match="differ"):  # and is checked as the built-in trunk is
+        tiny_image_model(
+            conv_layers=STRIDE2,
+            features_extractor_class=Trunk,
+            features_extractor_kwargs=dict(features_dim=16, channels=(4, 4, 4, 4), conv_layers=CONV_LAYERS),
+            image_channels=(4, 4, 4, 4),
+        )
+
+
 @pytest.mark.parametrize(("size", "grid"), [(36, (9, 4, 2)), (64, (16, 8, 4)), (84, (21, 10, 5))])
 def test_patch_layers_start_on_4x4_blocks_and_the_decoder_ends_at_the_image(size, grid):
     space = gym.spaces.Box(0, 255, (1, size, size), np.uint8)

@@ -286,13 +286,14 @@ def trunk_settings(
 ) -> tuple[type[BaseFeaturesExtractor], dict[str, Any], tuple[tuple[int, ...], ...]]:
     """
     The trunk's class and kwargs, and the conv layers that the trunk (when it is
-    :class:`AERRCnnExtractor`) and the mirrored image decoder share.
+    :class:`AERRCnnExtractor` or a subclass) and the mirrored image decoder share.
 
     :param observation_space: the env's observation space
     :param normalize_images: as in SB3's policies
     :param features_extractor_class: the trunk's class, or ``None``: :class:`AERRCnnExtractor` for an
         image, SB3's ``CombinedExtractor`` for a Dict space, ``FlattenExtractor`` for a vector
-    :param features_extractor_kwargs: the trunk's kwargs (may name ``conv_layers`` for :class:`AERRCnnExtractor`)
+    :param features_extractor_kwargs: the trunk's kwargs (may name ``conv_layers`` for :class:`AERRCnnExtractor`
+        and its subclasses)
     :param conv_layers: the policy's ``conv_layers``, or ``None``: the trunk kwargs' or ``default_conv_layers``
     :param default_conv_layers: the space's default conv layers
     :return: the trunk's class, its kwargs, the validated conv layers
@@ -305,7 +306,7 @@ def trunk_settings(
         else:
             features_extractor_class = FlattenExtractor
     trunk_kwargs = dict(features_extractor_kwargs or {})
-    if features_extractor_class is AERRCnnExtractor:
+    if issubclass(features_extractor_class, AERRCnnExtractor):
         trunk_kwargs.setdefault("normalized_image", not normalize_images)
         given_twice = conv_layers is not None and "conv_layers" in trunk_kwargs
         if given_twice and validate_conv_layers(trunk_kwargs["conv_layers"]) != validate_conv_layers(conv_layers):  # type: ignore[arg-type]
@@ -316,7 +317,7 @@ def trunk_settings(
         if conv_layers is None:
             conv_layers = trunk_kwargs.get("conv_layers")
     layers = validate_conv_layers(default_conv_layers if conv_layers is None else conv_layers)
-    if features_extractor_class is AERRCnnExtractor:
+    if issubclass(features_extractor_class, AERRCnnExtractor):
         trunk_kwargs["conv_layers"] = [list(layer) for layer in layers]
     return features_extractor_class, trunk_kwargs, layers
 
