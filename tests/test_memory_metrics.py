@@ -204,6 +204,13 @@ def test_callback_copies_the_training_env_and_logs_at_the_end(tmp_path, monkeypa
     monkeypatch.setattr(model.env, "get_attr", closed)
     assert "recall" in callback.log_memory()  # after training: the spec read at the first learn()
     assert len(made) == 3 and made[2].observation_space.shape == (36, 36, 1)
+    monkeypatch.undo()  # the next training reads its env's spec again, and makes the env anew from it
+    model.set_env(gym.make("RoombaDock-v0", image_size=36, max_episode_steps=40))
+    monkeypatch.setattr(memory_callbacks.gym, "make", make)
+    model.learn(10, callback=callback, reset_num_timesteps=False)
+    with pytest.raises(RuntimeError, match="closed"):
+        made[2].reset()
+    assert len(made) == 4 and made[3].spec is not None and made[3].spec.max_episode_steps == 40
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     events = EventAccumulator(str(tmp_path))

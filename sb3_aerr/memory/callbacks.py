@@ -113,6 +113,9 @@ class MemoryLogCallback(BaseCallback):
     def _init_callback(self) -> None:
         aerr_policy(self.model)  # a clear error for a model without AERR
         self._spec = None  # read again from this training env (the model may be another, or its env set anew)
+        if self._owns_env and self._env_id is None and self.eval_env is not None:
+            self.eval_env.close()  # made by log_memory() after an earlier training, from that training env's spec
+            self.eval_env = None
         self._make_env()
 
     def _make_env(self) -> gym.Env:
@@ -121,7 +124,7 @@ class MemoryLogCallback(BaseCallback):
             if self._env_id is not None:
                 self.eval_env = gym.make(self._env_id, **self._env_kwargs)
             else:
-                if self._spec is None:  # read once: the training env may be closed by the next log_memory()
+                if self._spec is None:  # kept: log_memory() after training may find the training env closed
                     spec = self.training_env.get_attr("spec", [0])[0]
                     if spec is None:
                         raise ValueError("MemoryLogCallback: the training env has no spec to copy; pass env=")
