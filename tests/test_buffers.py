@@ -4,11 +4,28 @@ import numpy as np
 import pytest
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
 
 from sb3_aerr import AERRReplayBuffer
+from sb3_aerr.common.buffers import grow_replay_buffer
 
 OBS_SPACE = spaces.Box(-1000, 1000, (1,), np.float32)
 ACT_SPACE = spaces.Box(-10, 10, (1,), np.float32)
+
+
+def add_steps(buffer, ks) -> None:
+    """The adds ``k`` of :func:`filled_buffer` (SB3's buffers too, which take no latents)."""
+    for k in ks:
+        obs = np.array([[10 * k], [10 * k + 1]], dtype=np.float32)
+        done = np.array([k == 2, k == 3])
+        next_obs = np.array([[10 * (k + 1)], [10 * (k + 1) + 1]], dtype=np.float32)
+        next_obs[done] = np.array([[-1.0], [-2.0]], dtype=np.float32)[done]
+        infos = [{}, {"TimeLimit.truncated": k == 3}]
+        if isinstance(buffer, AERRReplayBuffer):
+            buffer.stage_latents(np.array([[100 + 10 * k], [101 + 10 * k]], dtype=np.float32))
+        if isinstance(buffer, DictReplayBuffer):
+            obs, next_obs = {"x": obs}, {"x": next_obs}
+        buffer.add(obs, next_obs, np.array([[k], [k + 0.1]]), np.array([k, k]), done, infos)
 
 
 def filled_buffer() -> AERRReplayBuffer:
@@ -19,14 +36,7 @@ def filled_buffer() -> AERRReplayBuffer:
     Rows now hold k = [5, 6, 2, 3, 4].
     """
     buffer = AERRReplayBuffer(10, OBS_SPACE, ACT_SPACE, latent_dim=1, lags=(1, 2), device="cpu", n_envs=2)
-    for k in range(7):
-        obs = np.array([[10 * k], [10 * k + 1]], dtype=np.float32)
-        done = np.array([k == 2, k == 3])
-        next_obs = np.array([[10 * (k + 1)], [10 * (k + 1) + 1]], dtype=np.float32)
-        next_obs[done] = np.array([[-1.0], [-2.0]], dtype=np.float32)[done]
-        infos = [{}, {"TimeLimit.truncated": k == 3}]
-        buffer.stage_latents(np.array([[100 + 10 * k], [101 + 10 * k]], dtype=np.float32))
-        buffer.add(obs, next_obs, np.array([[k], [k + 0.1]]), np.array([k, k]), done, infos)
+    add_steps(buffer, range(7))
     return buffer
 
 
@@ -189,3 +199,65 @@ def test_encoder_inputs_match_the_samples_and_write_latents_checks():
     with pytest.raises(ValueError, match="shape"):
         buffer.write_latents(rows, envs, np.zeros((2, 1)))
     np.testing.assert_array_equal(buffer.latents[rows, envs, 0], [7, 7, 7])  # unchanged by the refusals
+
+
+def _make(kind: str, buffer_size: int):
+    if kind == "aerr":
+        return AERRReplayBuffer(buffer_size, OBS_SPACE, ACT_SPACE, latent_dim=1, lags=(1, 2), device="cpu", n_envs=2)
+    if kind == "dict":
+        return DictReplayBuffer(buffer_size, spaces.Dict({"x": OBS_SPACE}), ACT_SPACE, device="cpu", n_envs=2)
+    return ReplayBuffer(buffer_size, OBS_SPACE, ACT_SPACE, device="cpu", n_envs=2)
+
+
+def _assert_same_state(grown, made) -> None:
+    state, expected = vars(grown), vars(made)
+    assert state.keys() == expected.keys()
+    for name, value in expected.items():
+        if isinstance(value, dict) and value and all(isinstance(v, np.ndarray) for v in value.values()):
+            assert value.keys() == state[name].keys(), name
+            for key in value:
+                np.testing.assert_array_equal(state[name][key], value[key], err_msg=f"{name}[{key!r}]")
+        elif isinstance(value, np.ndarray):
+            np.testing.assert_array_equal(state[name], value, err_msg=name)
+        elif not isinstance(value, th.device):
+            assert state[name] == value, name
+
+
+@pytest.mark.parametrize("kind", ["aerr", "replay", "dict"])
+@pytest.mark.parametrize("stored", [5, 3])  # full, wrapped exactly to row 0; not full
+def test_grown_buffer_is_the_one_made_at_the_larger_size(kind, stored):
+    grown, made = _make(kind, 10), _make(kind, 16)  # 5 and 8 rows of 2 envs
+    add_steps(grown, range(stored))
+    add_steps(made, range(stored))
+    assert grow_replay_buffer(grown, 16)
+    _assert_same_state(grown, made)
+    add_steps(grown, range(stored, 11))  # past the new end: wraps as the larger buffer does
+    add_steps(made, range(stored, 11))
+    _assert_same_state(grown, made)
+    if kind == "aerr":
+        rows, envs = np.meshgrid(np.arange(8), np.arange(2), indexing="ij")
+        rows, envs = rows.ravel(), envs.ravel()
+        valid = grown._has_successor(rows, envs)
+        a, b = grown.get_steps(rows[valid], envs[valid]), made.get_steps(rows[valid], envs[valid])
+        for field, value in b._asdict().items():
+            other = a._asdict()[field]
+            if isinstance(value, th.Tensor):
+                assert th.equal(other, value), field
+            else:
+                np.testing.assert_array_equal(other, value, err_msg=field)
+
+
+def test_grow_refuses_a_wrapped_buffer_and_keeps_a_smaller_size():
+    buffer = filled_buffer()  # wrapped to row 2
+    with pytest.raises(ValueError, match="has wrapped"):
+        grow_replay_buffer(buffer, 20)
+    assert buffer.buffer_size == 5 and buffer.pos == 2 and buffer.full  # untouched
+    fresh = _make("aerr", 10)
+    add_steps(fresh, range(3))
+    assert not grow_replay_buffer(fresh, 10) and not grow_replay_buffer(fresh, 4)
+    assert fresh.buffer_size == 5 and fresh.pos == 3
+    memory_optimised = ReplayBuffer(
+        10, OBS_SPACE, ACT_SPACE, device="cpu", optimize_memory_usage=True, handle_timeout_termination=False
+    )
+    with pytest.raises(ValueError, match="optimize_memory_usage"):
+        grow_replay_buffer(memory_optimised, 20)

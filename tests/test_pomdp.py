@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import subprocess
 import sys
@@ -394,6 +395,40 @@ def test_a_methods_steps_per_second_pools_its_runs() -> None:
     assert bench.steps_per_second([slow]) == pytest.approx(25.0)
     assert bench.steps_per_second([slow, warming_up]) == pytest.approx(30_000 / 805)  # not the mean of 25 and 2000
     assert np.isnan(bench.steps_per_second([]))
+
+
+@pytest.mark.parametrize("method", ["sac_masked", "aerr_sac"])
+def test_a_run_resumed_to_a_larger_budget_grows_its_buffer(tmp_path: Path, method: str) -> None:
+    from sb3_aerr.bench.runs import load_checkpoint, save_checkpoint
+
+    params: dict = {"learning_starts": 1000}
+    if method == "aerr_sac":
+        params["policy_kwargs"] = dict(latent_dim=8, lags=(1, 2), encoder_net_arch=(32,), net_arch=[32])
+    spec = bench.RunSpec("Pendulum-P-v0", method, 0, 100, 100, 1, tmp_path, params=params)
+    model = bench.build_model(spec, bench.make_env(spec, seed=0))
+    assert model.replay_buffer.buffer_size == 20000  # the task's default budget
+    model.learn(50)
+    assert bench.grow_buffer(model, spec) is None  # the same budget: nothing to do
+    larger = dataclasses.replace(spec, steps=30000)
+    assert bench.grow_buffer(model, larger) == "replay buffer grown to 30000 steps"
+    assert model.buffer_size == 30000 and model.replay_buffer.buffer_size == 30000
+    assert model.replay_buffer.pos == 50 and not model.replay_buffer.full
+    save_checkpoint(model, tmp_path)
+    loaded = load_checkpoint(type(model), tmp_path, bench.make_env(spec, seed=0), "cpu")
+    assert loaded.buffer_size == 30000 and loaded.replay_buffer.buffer_size == 30000
+    assert loaded.replay_buffer.pos == 50
+    assert (
+        bench.grow_buffer(loaded, dataclasses.replace(spec, steps=40000, params={**params, "buffer_size": 80})) is None
+    )
+
+
+def test_a_wrapped_buffer_keeps_its_size_on_resume(tmp_path: Path) -> None:
+    spec = bench.RunSpec("Pendulum-P-v0", "sac_masked", 0, 100, 100, 1, tmp_path, params={"buffer_size": 80})
+    model = bench.build_model(spec, bench.make_env(spec, seed=0))
+    model.learn(100)  # the 80-row buffer wrapped to row 20
+    message = bench.grow_buffer(model, dataclasses.replace(spec, params={}))
+    assert message is not None and message.startswith("replay buffer keeps its 80 steps (the replay buffer has wrapped")
+    assert model.replay_buffer.buffer_size == 80 and model.replay_buffer.pos == 20
 
 
 def test_end_to_end_resume_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

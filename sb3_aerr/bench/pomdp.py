@@ -20,7 +20,9 @@ Methods (stock settings: SB3's defaults, AERR-SAC's own defaults):
 
 The only change to the defaults: off-policy methods get ``buffer_size = min(1e6, max(budget,
 the task's default budget))``, which evicts nothing within the budget, as SB3's 1e6 would not,
-but keeps checkpoints small (a run resumed to a larger ``--steps`` keeps its buffer's size).
+but keeps checkpoints small. A run resumed to a larger ``--steps`` grows its buffer to the new
+budget's size, its stored steps kept in place, so it trains as a run started with that budget
+(unless ``--params`` set ``buffer_size``, or the buffer has wrapped, which keeps its size).
 
 Each run, a (task, method, seed), trains in chunks of ``--eval-freq`` steps (``learn(...,
 reset_num_timesteps=False)``). After each chunk it plays ``--eval-episodes`` deterministic
@@ -87,6 +89,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecFrameStack
 from envs.pomdp import POMDP_TASKS, base_env_id, import_base_dependency, register_pomdp_envs
 from sb3_aerr import SAC as AERRSAC
 from sb3_aerr.bench.runs import canonical, check_params, load_checkpoint, save_checkpoint, write_csv
+from sb3_aerr.common.buffers import grow_replay_buffer
 from sb3_aerr.sac.sac import reduced_by_max
 
 #: Method name -> label in tables and figures.
@@ -294,6 +297,31 @@ def make_env(spec: RunSpec, seed: int | None) -> VecEnv:
     return env
 
 
+def buffer_size(spec: RunSpec) -> int:
+    """The replay buffer size of an off-policy run: its budget or its task's default budget, at most SB3's 1e6."""
+    return min(MAX_BUFFER, max(spec.steps, FAMILY_DEFAULTS[family(spec.task)][0]))
+
+
+def grow_buffer(model: BaseAlgorithm, spec: RunSpec) -> str | None:
+    """
+    Grow a resumed off-policy run's replay buffer to :func:`buffer_size` of a larger ``--steps`` (unless
+    ``--params`` set ``buffer_size``), so that it evicts nothing within the new budget either.
+
+    :return: what was done, to print; ``None`` if nothing was to do
+    """
+    if not isinstance(model, OffPolicyAlgorithm) or "buffer_size" in spec.params or model.replay_buffer is None:
+        return None
+    size = buffer_size(spec)
+    try:
+        grown = grow_replay_buffer(model.replay_buffer, size)
+    except ValueError as error:
+        return f"replay buffer keeps its {model.replay_buffer.buffer_size * model.n_envs} steps ({error})"
+    if not grown:
+        return None
+    model.buffer_size = size
+    return f"replay buffer grown to {size} steps"
+
+
 def build_model(spec: RunSpec, env: VecEnv) -> BaseAlgorithm:
     """
     A new model of ``spec.method`` on ``env``: the method's defaults, ``spec.params`` over them.
@@ -310,8 +338,7 @@ def build_model(spec: RunSpec, env: VecEnv) -> BaseAlgorithm:
     }
     cls = algorithm_class(spec.method)
     if issubclass(cls, OffPolicyAlgorithm):
-        default_steps = FAMILY_DEFAULTS[family(spec.task)][0]
-        kwargs["buffer_size"] = min(MAX_BUFFER, max(spec.steps, default_steps))
+        kwargs["buffer_size"] = buffer_size(spec)
     kwargs.update(copy.deepcopy(spec.params))  # SB3 fills in policy_kwargs: the next seed's spec must not see it
     policy = {"aerr_sac": "AERRPolicy", "recurrent_ppo": "MlpLstmPolicy"}.get(spec.method, "MlpPolicy")
     return cls(policy, env, **kwargs)
@@ -466,6 +493,8 @@ def run_one(spec: RunSpec) -> str:
     if checkpoint.is_file():
         model = load_checkpoint(cls, directory, env, spec.device)
         print(f"{prefix}: resumed at {model.num_timesteps} steps", flush=True)
+        if grew := grow_buffer(model, spec):
+            print(f"{prefix}: {grew}", flush=True)
     else:
         model = build_model(spec, env)
         (directory / SETTINGS_FILE).write_text(settings_text(model) + "\n")

@@ -684,3 +684,50 @@ class AERRReplayBuffer(ReplayBuffer):
         total = sum(a.nbytes for a in arrays) + self.row_counter.nbytes
         total += sum(part.nbytes for obs in self.terminal_observations.values() for part in obs.values())
         return total / (self.buffer_size * self.n_envs)
+
+
+def _grown(array: np.ndarray, rows: int, fill: Any = 0) -> np.ndarray:
+    """``array`` ``[old_rows, ...]`` followed by rows of ``fill`` up to ``[rows, ...]``."""
+    extra = np.full((rows - len(array), *array.shape[1:]), fill, dtype=array.dtype)
+    return np.concatenate([array, extra])
+
+
+def grow_replay_buffer(buffer: ReplayBuffer, buffer_size: int) -> bool:
+    """
+    Enlarge a replay buffer in place to ``buffer_size`` steps (over all envs), keeping every stored step
+    where it is: the new rows are empty, as a new buffer's, and the next add goes to the first of them.
+    Works for SB3's ``ReplayBuffer`` and ``DictReplayBuffer`` and for :class:`AERRReplayBuffer`; a run
+    resumed to a larger budget then evicts nothing, as if it had been started with that budget.
+
+    :param buffer: the buffer; its steps must be in row order (not wrapped past its end, or wrapped
+        exactly to row 0)
+    :param buffer_size: the new size; no larger than the present one leaves the buffer as it is
+    :return: whether the buffer grew
+    :raises ValueError: the buffer has wrapped to a row other than 0, or stores observations once
+        (``optimize_memory_usage``), where the order of its rows cannot be kept
+    """
+    rows = max(buffer_size // buffer.n_envs, 1)
+    if rows <= buffer.buffer_size:
+        return False
+    if buffer.full and buffer.pos != 0:
+        raise ValueError(
+            f"the replay buffer has wrapped (next row {buffer.pos} of {buffer.buffer_size}): its oldest steps are "
+            "not at row 0, so it cannot grow in place"
+        )
+    if buffer.optimize_memory_usage and not isinstance(buffer, AERRReplayBuffer):
+        raise ValueError("a replay buffer with optimize_memory_usage=True cannot grow in place")
+    # Every public array with a row per stored step grows (private ones are per-env bookkeeping); the
+    # new rows hold what a new buffer's do: zeros, but no episode and never written.
+    fills: dict[str, Any] = {"episode_ids": -1, "row_counter": _UNWRITTEN}
+    for name, value in list(vars(buffer).items()):
+        if name.startswith("_"):
+            continue
+        if isinstance(value, dict) and name in ("observations", "next_observations"):
+            setattr(buffer, name, {key: _grown(part, rows) for key, part in value.items()})
+        elif isinstance(value, np.ndarray) and value.ndim >= 1 and len(value) == buffer.buffer_size:
+            setattr(buffer, name, _grown(value, rows, fills.get(name, 0)))
+    if buffer.full:
+        buffer.pos = buffer.buffer_size
+    buffer.full = False
+    buffer.buffer_size = rows
+    return True
