@@ -1,6 +1,7 @@
 """AERR-SAC end to end: smoke runs, prior combinations, n_envs=2, save/load, evaluation, bad input."""
 
 import itertools
+import re
 
 import gymnasium as gym
 import numpy as np
@@ -330,6 +331,18 @@ def test_bad_env_and_buffer():
     nothing_seen.observation_space = spaces.Dict({})
     with pytest.raises(ValueError, match="empty Dict observation space"):
         SAC(AERRPolicy, nothing_seen)
+    box = spaces.Box(-1, 1, (2,), np.float32)
+    refused = {
+        "the observation space has no elements (shape (0,))": spaces.Box(-1, 1, (0,), np.float32),
+        "observation part 'b' has no elements (shape (3, 0))": spaces.Dict(
+            {"a": box, "b": spaces.Box(-1, 1, (3, 0), np.float32)}
+        ),
+        "Dict observation key: '' cannot be one": spaces.Dict({"": box}),
+        "Dict observation key: 'a.b' cannot be one": spaces.Dict({"a": box, "a.b": box}),
+    }
+    for message, space in refused.items():
+        with pytest.raises(ValueError, match=re.escape(message)):
+            AERRPolicy(space, spaces.Box(-1, 1, (1,), np.float32), lambda _: 1e-3)
     with pytest.raises(ValueError, match="too small for the longest lag"):
         SAC(AERRPolicy, BitMemoryEnv(), buffer_size=20, policy_kwargs=dict(TINY, lags=(1, 8, 32)))
     model = SAC(AERRPolicy, BitMemoryEnv(), learning_starts=0, policy_kwargs=TINY)  # fine for a buffer filled first

@@ -10,8 +10,16 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from gymnasium import spaces
 
-__all__ = ["check_count", "check_n_step_returns", "check_unit_interval", "check_weight", "check_widths"]
+__all__ = [
+    "check_count",
+    "check_n_step_returns",
+    "check_observation_space",
+    "check_unit_interval",
+    "check_weight",
+    "check_widths",
+]
 
 
 def check_count(name: str, value: object, minimum: int = 0) -> int:
@@ -57,3 +65,30 @@ def check_unit_interval(name: str, value: object, low_open: bool = False, high_o
 def check_n_step_returns(n_steps: object, gamma: object) -> tuple[int, float]:
     """``n_steps`` (an integer ``>= 1``) and ``gamma`` (in [0, 1]) of an n-step return."""
     return check_count("n_steps", n_steps, minimum=1), check_unit_interval("gamma", gamma)
+
+
+def check_observation_space(observation_space: spaces.Space) -> None:
+    """
+    Refuse an observation space that AERR cannot encode, by name: an empty Dict, a part with no
+    elements, or a Dict key that cannot name a torch module (empty, or with a ``.``). Nested and Tuple
+    spaces are left to SB3, which refuses them.
+
+    :param observation_space: the policy's observation space
+    :raises ValueError: the space cannot be encoded
+    """
+    if not isinstance(observation_space, spaces.Dict):
+        parts = {"the observation space": observation_space}
+    elif not observation_space.spaces:
+        raise ValueError("AERRPolicy needs an observation to encode, got an empty Dict observation space")
+    else:
+        for key in observation_space.spaces:
+            if not isinstance(key, str) or not key or "." in key:
+                raise ValueError(
+                    f"AERRPolicy names a torch module by each Dict observation key: {key!r} cannot be one "
+                    "(use a non-empty string without '.')"
+                )
+        parts = {f"observation part {key!r}": part for key, part in observation_space.spaces.items()}
+    for name, part in parts.items():
+        shape = getattr(part, "shape", None)
+        if shape is not None and int(np.prod(shape)) == 0:
+            raise ValueError(f"{name} has no elements (shape {tuple(shape)}): AERRPolicy has nothing to encode")

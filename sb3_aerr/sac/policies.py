@@ -16,7 +16,13 @@ from stable_baselines3.common.utils import get_parameters_by_name
 from stable_baselines3.sac.policies import SACPolicy
 from torch import nn
 
-from sb3_aerr.common.checks import check_count, check_unit_interval, check_weight, check_widths
+from sb3_aerr.common.checks import (
+    check_count,
+    check_observation_space,
+    check_unit_interval,
+    check_weight,
+    check_widths,
+)
 from sb3_aerr.common.losses import LIKELIHOODS
 from sb3_aerr.common.torch_layers import (
     CONV_LAYERS,
@@ -570,8 +576,7 @@ class AERRPolicy(SACPolicy):
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise ValueError(f"AERRPolicy needs a continuous Box action space, got {action_space}")
-        if isinstance(observation_space, spaces.Dict) and not observation_space.spaces:
-            raise ValueError("AERRPolicy needs an observation to encode, got an empty Dict observation space")
+        check_observation_space(observation_space)
         defaults = space_defaults(observation_space, normalize_images)
         latent_dim, lags, obs_lags = resolve_lags(
             observation_space, latent_dim, lags, obs_lags, priors, normalize_images
