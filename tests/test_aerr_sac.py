@@ -339,6 +339,7 @@ def test_bad_env_and_buffer():
         ),
         "Dict observation key: '' cannot be one": spaces.Dict({"": box}),
         "Dict observation key: 'a.b' cannot be one": spaces.Dict({"a": box, "a.b": box}),
+        "Dict observation key: 'keys' cannot be one": spaces.Dict({"keys": box}),
     }
     for message, space in refused.items():
         with pytest.raises(ValueError, match=re.escape(message)):

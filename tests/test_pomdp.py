@@ -417,18 +417,35 @@ def test_a_run_resumed_to_a_larger_budget_grows_its_buffer(tmp_path: Path, metho
     loaded = load_checkpoint(type(model), tmp_path, bench.make_env(spec, seed=0), "cpu")
     assert loaded.buffer_size == 30000 and loaded.replay_buffer.buffer_size == 30000
     assert loaded.replay_buffer.pos == 50
+    loaded.learning_starts = 60
+    loaded.learn(30, reset_num_timesteps=False)  # trains on the grown buffer (updates from step 60)
+    assert loaded.replay_buffer.pos == 80 and loaded.num_timesteps == 80 and loaded._n_updates > 0
+    save_checkpoint(loaded, tmp_path)  # and the next resume accepts the pair
+    assert load_checkpoint(type(model), tmp_path, bench.make_env(spec, seed=0), "cpu").replay_buffer.pos == 80
     assert (
         bench.grow_buffer(loaded, dataclasses.replace(spec, steps=40000, params={**params, "buffer_size": 80})) is None
     )
 
 
-def test_a_wrapped_buffer_keeps_its_size_on_resume(tmp_path: Path) -> None:
+def test_a_buffer_that_evicted_steps_keeps_its_size_on_resume(tmp_path: Path) -> None:
     spec = bench.RunSpec("Pendulum-P-v0", "sac_masked", 0, 100, 100, 1, tmp_path, params={"buffer_size": 80})
     model = bench.build_model(spec, bench.make_env(spec, seed=0))
     model.learn(100)  # the 80-row buffer wrapped to row 20
-    message = bench.grow_buffer(model, dataclasses.replace(spec, params={}))
-    assert message is not None and message.startswith("replay buffer keeps its 80 steps (the replay buffer has wrapped")
+    larger = dataclasses.replace(spec, params={})
+    assert (
+        bench.grow_buffer(model, larger)
+        == "replay buffer keeps its 80 steps (it has evicted 20 of the 100 steps taken)"
+    )
     assert model.replay_buffer.buffer_size == 80 and model.replay_buffer.pos == 20
+    # Wrapped exactly to row 0 after evicting: grown, its rows would not follow the steps, and the checkpoint
+    # check of the next resume (row position = steps % size) would refuse the run.
+    model.learn(60, reset_num_timesteps=False)
+    assert model.replay_buffer.pos == 0 and model.replay_buffer.full
+    assert (
+        bench.grow_buffer(model, larger)
+        == "replay buffer keeps its 80 steps (it has evicted 80 of the 160 steps taken)"
+    )
+    assert model.replay_buffer.buffer_size == 80
 
 
 def test_end_to_end_resume_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -21,8 +21,9 @@ Methods (stock settings: SB3's defaults, AERR-SAC's own defaults):
 The only change to the defaults: off-policy methods get ``buffer_size = min(1e6, max(budget,
 the task's default budget))``, which evicts nothing within the budget, as SB3's 1e6 would not,
 but keeps checkpoints small. A run resumed to a larger ``--steps`` grows its buffer to the new
-budget's size, its stored steps kept in place, so it trains as a run started with that budget
-(unless ``--params`` set ``buffer_size``, or the buffer has wrapped, which keeps its size).
+budget's buffer size (the formula above), its stored steps kept in place, so it trains as a run
+started with that budget; unless ``--params`` set ``buffer_size``, or the buffer has evicted steps
+already (a run past its buffer's size), which keeps its size.
 
 Each run, a (task, method, seed), trains in chunks of ``--eval-freq`` steps (``learn(...,
 reset_num_timesteps=False)``). After each chunk it plays ``--eval-episodes`` deterministic
@@ -311,11 +312,18 @@ def grow_buffer(model: BaseAlgorithm, spec: RunSpec) -> str | None:
     """
     if not isinstance(model, OffPolicyAlgorithm) or "buffer_size" in spec.params or model.replay_buffer is None:
         return None
-    size = buffer_size(spec)
+    size, buffer = buffer_size(spec), model.replay_buffer
+    if size <= buffer.buffer_size * model.n_envs:
+        return None
+    if buffer.size() != model.num_timesteps // model.n_envs:  # grown, its rows would no longer follow the steps
+        return (
+            f"replay buffer keeps its {buffer.buffer_size * model.n_envs} steps (it has evicted "
+            f"{model.num_timesteps - buffer.size() * model.n_envs} of the {model.num_timesteps} steps taken)"
+        )
     try:
-        grown = grow_replay_buffer(model.replay_buffer, size)
+        grown = grow_replay_buffer(buffer, size)
     except ValueError as error:
-        return f"replay buffer keeps its {model.replay_buffer.buffer_size * model.n_envs} steps ({error})"
+        return f"replay buffer keeps its {buffer.buffer_size * model.n_envs} steps ({error})"
     if not grown:
         return None
     model.buffer_size = size

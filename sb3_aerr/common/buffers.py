@@ -700,7 +700,8 @@ def grow_replay_buffer(buffer: ReplayBuffer, buffer_size: int) -> bool:
     resumed to a larger budget then evicts nothing, as if it had been started with that budget.
 
     :param buffer: the buffer; its steps must be in row order (not wrapped past its end, or wrapped
-        exactly to row 0)
+        exactly to row 0). A buffer that has evicted steps grows too, but then it no longer holds one row
+        per step taken: a caller that counts on that (``bench.pomdp``'s checkpoints) must refuse it first
     :param buffer_size: the new size; no larger than the present one leaves the buffer as it is
     :return: whether the buffer grew
     :raises ValueError: the buffer has wrapped to a row other than 0, or stores observations once
@@ -716,15 +717,19 @@ def grow_replay_buffer(buffer: ReplayBuffer, buffer_size: int) -> bool:
         )
     if buffer.optimize_memory_usage and not isinstance(buffer, AERRReplayBuffer):
         raise ValueError("a replay buffer with optimize_memory_usage=True cannot grow in place")
-    # Every public array with a row per stored step grows (private ones are per-env bookkeeping); the
-    # new rows hold what a new buffer's do: zeros, but no episode and never written.
+    # Every public array of a row per stored step, [rows, n_envs, ...] (and AERR's row counter, [rows]),
+    # grows; private ones are per-env bookkeeping. The new rows hold what a new buffer's do: zeros, but
+    # no episode and never written.
     fills: dict[str, Any] = {"episode_ids": -1, "row_counter": _UNWRITTEN}
+    per_row = (buffer.buffer_size, buffer.n_envs)
     for name, value in list(vars(buffer).items()):
         if name.startswith("_"):
             continue
         if isinstance(value, dict) and name in ("observations", "next_observations"):
             setattr(buffer, name, {key: _grown(part, rows) for key, part in value.items()})
-        elif isinstance(value, np.ndarray) and value.ndim >= 1 and len(value) == buffer.buffer_size:
+        elif isinstance(value, np.ndarray) and (
+            value.shape[:2] == per_row or (name, value.shape) == ("row_counter", per_row[:1])
+        ):
             setattr(buffer, name, _grown(value, rows, fills.get(name, 0)))
     if buffer.full:
         buffer.pos = buffer.buffer_size

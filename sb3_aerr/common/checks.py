@@ -1,9 +1,9 @@
 """
 Checks of constructor arguments, shared by the policy, the buffers and the augmentation.
 
-Each returns the value in its plain Python type, or raises a ``ValueError`` that names the argument
-and repeats the bad value. This module imports nothing from ``sb3_aerr``, so that every other module
-can import it at the top.
+Each returns the value in its plain Python type (or, for a space, nothing), or raises a ``ValueError``
+that names the argument and repeats the bad value. This module imports nothing from ``sb3_aerr``, so
+that every other module can import it at the top.
 """
 
 import math
@@ -11,6 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from gymnasium import spaces
+from torch import nn
 
 __all__ = [
     "check_count",
@@ -70,7 +71,8 @@ def check_n_step_returns(n_steps: object, gamma: object) -> tuple[int, float]:
 def check_observation_space(observation_space: spaces.Space) -> None:
     """
     Refuse an observation space that AERR cannot encode, by name: an empty Dict, a part with no
-    elements, or a Dict key that cannot name a torch module (empty, or with a ``.``). Nested and Tuple
+    elements, or a Dict key that cannot name a torch module (empty, with a ``.``, or an attribute of
+    ``nn.ModuleDict`` such as ``keys``). Nested and Tuple
     spaces are left to SB3, which refuses them.
 
     :param observation_space: the policy's observation space
@@ -82,10 +84,10 @@ def check_observation_space(observation_space: spaces.Space) -> None:
         raise ValueError("AERRPolicy needs an observation to encode, got an empty Dict observation space")
     else:
         for key in observation_space.spaces:
-            if not isinstance(key, str) or not key or "." in key:
+            if not isinstance(key, str) or not key or "." in key or hasattr(nn.ModuleDict(), key):
                 raise ValueError(
                     f"AERRPolicy names a torch module by each Dict observation key: {key!r} cannot be one "
-                    "(use a non-empty string without '.')"
+                    "(use a non-empty string without '.' that is not an attribute of nn.ModuleDict)"
                 )
         parts = {f"observation part {key!r}": part for key, part in observation_space.spaces.items()}
     for name, part in parts.items():
