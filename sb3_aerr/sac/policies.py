@@ -257,6 +257,28 @@ SAC_INPUTS: tuple[str, ...] = ("latent", "latent_obs", "latent_recall", "latent_
 # The inputs that read the trunk features of O_t, and those that read the decoded recall of O_{t-k}.
 READS_OBS: tuple[str, ...] = ("latent_obs", "latent_recall")
 READS_RECALL: tuple[str, ...] = ("latent_recall", "latent_past")
+#: The saved ``AERRPolicy`` settings (``aerr_kwargs``) that configure its ``AERRModel``.
+MODEL_KWARGS: tuple[str, ...] = (
+    "latent_dim",
+    "lags",
+    "priors",
+    "encoder_net_arch",
+    "decoder_net_arch",
+    "prior_net_arch",
+    "forward_uses_action",
+    "image_channels",
+    "latent_bound",
+    "posterior_norm",
+    "posterior_min_std",
+    "lag_net_arch",
+    "conv_dtype",
+    "linear_skip",
+    "obs_lags",
+    "conv_layers",
+    "reward_uses_obs",
+    "image_shift",
+    "recall_chain",
+)
 
 
 def resolve_betas(beta: float | Mapping[str, float], priors: Sequence[str]) -> dict[str, float]:
@@ -326,6 +348,43 @@ def trunk_settings(
     if issubclass(features_extractor_class, AERRCnnExtractor):
         trunk_kwargs["conv_layers"] = [list(layer) for layer in layers]
     return features_extractor_class, trunk_kwargs, layers
+
+
+def sac_input_spaces(
+    observation_space: spaces.Space,
+    latent_dim: int,
+    features_dim: int,
+    obs_lags: Sequence[int],
+    inputs: Mapping[str, str],
+    recall_loss_weight: float,
+) -> dict[str, spaces.Box]:
+    """
+    The space of each input that SAC's actor or critic reads (a kind of :data:`SAC_INPUTS`): ``mu_t``
+    ``[latent_dim]``, beside the trunk features of ``O_t`` ``[features_dim]`` for :data:`READS_OBS`, and
+    beside the recalled vector parts of each ``O_{t-k}`` of ``obs_lags`` for :data:`READS_RECALL`.
+
+    :param inputs: the argument name (for errors) -> the kind it asks for
+    :param recall_loss_weight: the recall term's weight, which must train the recall an input reads
+    :return: kind -> its space, one entry (one object) per kind asked for
+    :raises ValueError: an input reads a recall that is not there or not trained
+    """
+    recalled_dim = recall_dim(observation_space)  # vector dims of O_{t-k}
+    for name, kind in inputs.items():
+        if kind not in READS_RECALL:
+            continue
+        if not obs_lags or recalled_dim == 0:
+            raise ValueError(
+                f"{name}={kind!r} reads the recall of past vector observations: it needs obs_lags "
+                f"and a vector observation part (obs_lags={tuple(obs_lags)})"
+            )
+        if recall_loss_weight == 0:
+            raise ValueError(f"{name}={kind!r} reads the recall head, which recall_loss_weight=0 leaves untrained")
+    found: dict[str, spaces.Box] = {}
+    for kind in inputs.values():
+        dim = latent_dim + (features_dim if kind in READS_OBS else 0)
+        dim += len(obs_lags) * recalled_dim if kind in READS_RECALL else 0
+        found.setdefault(kind, spaces.Box(-np.inf, np.inf, (dim,), np.float32))
+    return found
 
 
 class AERRPolicy(SACPolicy):
@@ -657,25 +716,12 @@ class AERRPolicy(SACPolicy):
         trunk = features_extractor_class(observation_space, **trunk_kwargs)
         self.latent_space = spaces.Box(-np.inf, np.inf, (latent_dim,), np.float32)
         # What SAC's actor and critic read: mu_t, or mu_t beside the trunk features of O_t (and the recall).
-        recalled_dim = recall_dim(observation_space)  # vector dims of O_{t-k}
-        for name, kind in (("sac_input", sac_input), ("critic_input", self.critic_input)):
-            if kind not in READS_RECALL:
-                continue
-            if not obs_lags or recalled_dim == 0:
-                raise ValueError(
-                    f"{name}={kind!r} reads the recall of past vector observations: it needs obs_lags "
-                    f"and a vector observation part (obs_lags={tuple(obs_lags)})"
-                )
-            if self.loss_weights["recall_loss_weight"] == 0:
-                raise ValueError(f"{name}={kind!r} reads the recall head, which recall_loss_weight=0 leaves untrained")
-
-        def input_space(kind: str) -> spaces.Box:
-            dim = latent_dim + (trunk.features_dim if kind in READS_OBS else 0)
-            dim += len(obs_lags) * recalled_dim if kind in READS_RECALL else 0
-            return spaces.Box(-np.inf, np.inf, (dim,), np.float32)
-
-        self.sac_space = input_space(sac_input)
-        self.critic_space = self.sac_space if self.critic_input == sac_input else input_space(self.critic_input)
+        inputs = {"sac_input": sac_input, "critic_input": self.critic_input}
+        spaces_by_kind = sac_input_spaces(
+            observation_space, latent_dim, trunk.features_dim, obs_lags, inputs, self.loss_weights["recall_loss_weight"]
+        )
+        self.sac_space = spaces_by_kind[sac_input]
+        self.critic_space = spaces_by_kind[self.critic_input]
         optimizer_kwargs = dict(optimizer_kwargs or {})
         if optimizer_class in (th.optim.Adam, th.optim.AdamW) and not {"fused", "foreach"} & set(optimizer_kwargs):
             # The fused kernel is about 7.6x faster than the default on CPU (11M parameters: 22 ms vs 167 ms).
@@ -751,39 +797,23 @@ class AERRPolicy(SACPolicy):
             observation_space,
             action_space,
             trunk,
-            latent_dim=latent_dim,
-            lags=lags,
-            priors=priors,
-            encoder_net_arch=encoder_net_arch,
-            decoder_net_arch=decoder_net_arch,
-            prior_net_arch=prior_net_arch,
-            forward_uses_action=forward_uses_action,
             normalize_images=normalize_images,
-            image_channels=image_channels,
-            latent_bound=latent_bound,
-            posterior_norm=posterior_norm,
-            posterior_min_std=posterior_min_std,
-            lag_net_arch=lag_net_arch,
-            conv_dtype=conv_dtype,
-            linear_skip=linear_skip,
-            obs_lags=obs_lags,
-            conv_layers=conv_layers,
             reward_head=self.loss_weights["reward_loss_weight"] > 0,
             predict_next=self.loss_weights["predict_loss_weight"] > 0,
-            reward_uses_obs=reward_uses_obs,
-            image_shift=image_shift,
-            recall_chain=recall_chain,
+            **{key: self.aerr_kwargs[key] for key in MODEL_KWARGS},
         )
-        # The target encoder, q_target(Z_s | O_s, A_{s-1}, C_s): a Polyak average of the trunk and posterior.
-        self.target_encoder: nn.ModuleDict | None = None
-        if self.target_encoder_tau > 0:
-            self.target_encoder = nn.ModuleDict(
-                {"trunk": copy.deepcopy(self.aerr.trunk), "posterior": copy.deepcopy(self.aerr.posterior)}
-            )
-            self.target_encoder.requires_grad_(False)
-            self.target_encoder.train(False)
+        self.target_encoder: nn.ModuleDict | None = self._make_target_encoder() if self.target_encoder_tau > 0 else None
         lr = aerr_learning_rate if aerr_learning_rate is not None else lr_schedule(1)
         self.aerr_optimizer = self.optimizer_class(self.aerr.parameters(), lr=lr, **self.optimizer_kwargs)  # type: ignore[call-arg]
+
+    def _make_target_encoder(self) -> nn.ModuleDict:
+        """The target encoder, q_target(Z_s | O_s, A_{s-1}, C_s): a Polyak average of the trunk and posterior."""
+        target = nn.ModuleDict(
+            {"trunk": copy.deepcopy(self.aerr.trunk), "posterior": copy.deepcopy(self.aerr.posterior)}
+        )
+        target.requires_grad_(False)
+        target.train(False)
+        return target
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
