@@ -651,21 +651,7 @@ class AERRModel(nn.Module):
             self.recall_head = nn.Linear(hidden, len(self.obs_lags) * self.recall_dim)
         # Linear paths Z_t -> the means of the vector parts: a delay line of recent values is then exact.
         self.decoder_skips = nn.ModuleDict(
-            {
-                name: zero_linear(latent_dim, size)
-                for name, size in (
-                    *(
-                        (f"obs_{key}", get_flattened_obs_dim(part))
-                        for key, part in observation_parts(observation_space).items()
-                        if key not in self.image_keys
-                    ),
-                    ("action", self.action_dim),
-                    ("lags", n_lags * latent_dim),
-                    *((("recall", len(self.obs_lags) * self.recall_dim),) if self.recall_dim else ()),
-                )
-            }
-            if linear_skip
-            else {}
+            {name: zero_linear(latent_dim, size) for name, size in self._skip_sizes().items()} if linear_skip else {}
         )
         # p(R_t | Z_t, A_t), or p(R_t | Z_t, O_t, A_t), a Gaussian: the reward of the step, which depends
         # on the state the latent must hold (with O_t given, on the part of it that O_t does not show)
@@ -689,6 +675,18 @@ class AERRModel(nn.Module):
             self.associative_prior_net = GaussianHead(
                 features_dim, prior_net_arch, latent_dim, activation_fn, linear_skip=linear_skip
             )
+
+    def _skip_sizes(self) -> dict[str, int]:
+        """The output size of each linear path of ``linear_skip``: vector parts, action, lags, recall."""
+        sizes = {
+            f"obs_{key}": get_flattened_obs_dim(part)
+            for key, part in observation_parts(self.observation_space).items()
+            if key not in self.image_keys
+        }
+        sizes.update(action=self.action_dim, lags=len(self.lags) * self.latent_dim)
+        if self.recall_dim:
+            sizes["recall"] = len(self.obs_lags) * self.recall_dim
+        return sizes
 
     # --- observations -----------------------------------------------------------------
     def preprocess(self, observations: TensorObs) -> dict[str, th.Tensor]:
