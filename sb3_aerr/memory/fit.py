@@ -203,7 +203,8 @@ def save_release(model: Any, path: str) -> None:
     model.save(path)
 
 
-def main(argv: list[str] | None = None) -> None:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``python -m sb3_aerr.memory.fit``."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="RoombaDock64-v0")
     parser.add_argument("--controller", choices=("scripted", "random"), default="scripted")
@@ -222,6 +223,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--release", default=None, help="also save a copy without optimizer state here, for sharing (see save_release)"
     )
+    return parser
+
+
+def parse_args(parser: argparse.ArgumentParser, argv: list[str] | None) -> tuple[argparse.Namespace, dict[str, Any]]:
+    """
+    The checked arguments, and the ``--policy-kwargs`` object (exits through ``parser.error`` with one
+    line naming a bad value or a missing file).
+    """
     args = parser.parse_args(argv)
     if not args.minutes > 0:
         parser.error(f"--minutes must be positive, got {args.minutes}")
@@ -245,6 +254,31 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"--policy-kwargs is not JSON ({error})")
     if not isinstance(extra, dict):
         parser.error(f"--policy-kwargs must be a JSON object, got {args.policy_kwargs}")
+    return args, extra
+
+
+def write_summary(model: Any, args: argparse.Namespace, updates: int, train_seconds: float) -> dict[str, Any]:
+    """Write ``OUT_fit.json``, what the fit was and cost (for its README), and return it."""
+    summary = dict(
+        env=args.env,
+        controller=args.controller,
+        steps_collected=model.replay_buffer.size(),
+        updates=updates,
+        batch_size=args.batch_size,
+        train_seconds=round(train_seconds, 1),
+        ms_per_update=round(1000 * train_seconds / max(updates, 1), 1),
+        policy_kwargs=model.policy_kwargs,
+        resumed_from=args.resume,
+        torch_threads=th.get_num_threads(),
+    )
+    with open(os.path.splitext(args.out)[0] + "_fit.json", "w") as handle:
+        json.dump(summary, handle, indent=1, default=str)
+    return summary
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = build_parser()
+    args, extra = parse_args(parser, argv)
     th.set_num_threads(1)
     import envs  # noqa: F401 - registers the env ids
     from envs.scripted import ScriptedDockingController
@@ -298,20 +332,7 @@ def main(argv: list[str] | None = None) -> None:
     model.save(args.out)
     if args.save_buffer:  # with its refreshed latents, to resume from
         model.save_replay_buffer(os.path.splitext(args.out)[0] + "_buffer.pkl")
-    summary = dict(
-        env=args.env,
-        controller=args.controller,
-        steps_collected=model.replay_buffer.size(),
-        updates=steps,
-        batch_size=args.batch_size,
-        train_seconds=round(train_seconds, 1),
-        ms_per_update=round(1000 * train_seconds / max(steps, 1), 1),
-        policy_kwargs=model.policy_kwargs,
-        resumed_from=args.resume,
-        torch_threads=th.get_num_threads(),
-    )
-    with open(os.path.splitext(args.out)[0] + "_fit.json", "w") as handle:  # what the fit cost, for its README
-        json.dump(summary, handle, indent=1, default=str)
+    summary = write_summary(model, args, steps, train_seconds)
     if args.release:
         save_release(model, args.release)
     print(
