@@ -340,6 +340,14 @@ def test_a_checkpoint_resumes_only_with_its_own_buffer(tmp_path: Path) -> None:
     model.save(tmp_path / "model.zip")
     with pytest.raises(ValueError, match="different checkpoints"):
         load_checkpoint(SB3SAC, tmp_path, env(), "cpu")
+    # A split pair whose row counts agree (two checkpoints at the same step): told apart by their token.
+    save_checkpoint(model, tmp_path)
+    earlier = (tmp_path / "replay_buffer.pkl").read_bytes()
+    save_checkpoint(model, tmp_path)
+    assert load_checkpoint(SB3SAC, tmp_path, env(), "cpu").num_timesteps == 130
+    (tmp_path / "replay_buffer.pkl").write_bytes(earlier)
+    with pytest.raises(ValueError, match="model.zip and replay_buffer.pkl are from different checkpoints"):
+        load_checkpoint(SB3SAC, tmp_path, env(), "cpu")
     (tmp_path / "replay_buffer.pkl").unlink()
     with pytest.raises(ValueError, match="no replay_buffer.pkl"):
         load_checkpoint(SB3SAC, tmp_path, env(), "cpu")

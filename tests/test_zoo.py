@@ -625,3 +625,18 @@ def test_curves_final_summary_splits_by_start_view(tmp_path: Path) -> None:
     assert "0.67" in aerr and "21.7" in aerr  # all: 2 of 3 docked, (10 + 50 + 5) / 3 s
     assert "n=  2  0.50  30.0s" in aerr and "n=  1  1.00   5.0s" in aerr  # out of view / in view
     assert "n=  1  0.00  50.0s" in shared and "n=  1  1.00   8.0s" in shared
+
+
+def test_curves_refuses_a_model_beside_another_checkpoints_buffer(tmp_path: Path) -> None:
+    # A kill between the two moves of a checkpoint leaves the new model.zip beside the old buffer; with
+    # rl_zoo3 loading the pair, the row counts cannot tell (turns drop steps), the checkpoint token does.
+    from sb3_aerr.bench import curves
+
+    common = ["--methods", "sac_shared", "--seeds", "0", "--eval-episodes", "1", "--out", str(tmp_path)]
+    curves.main([*common, "--steps", "300", "--eval-freq", "300"])
+    run = tmp_path / "sac_shared" / "seed0"
+    earlier = (run / "replay_buffer.pkl").read_bytes()
+    curves.main([*common, "--steps", "600", "--eval-freq", "300"])
+    (run / "replay_buffer.pkl").write_bytes(earlier)
+    with pytest.raises(ValueError, match="from different checkpoints"):
+        curves.main([*common, "--steps", "900", "--eval-freq", "300"])

@@ -76,7 +76,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_aerr import zoo
-from sb3_aerr.bench.runs import check_params, save_checkpoint, write_csv
+from sb3_aerr.bench.runs import check_checkpoint_pair, check_params, save_checkpoint, write_csv
 from sb3_aerr.common.buffers import AERRReplayBuffer
 from sb3_aerr.common.callbacks import DockingStatsCallback, episode_time_to_dock
 
@@ -260,6 +260,8 @@ def make_run(
     result = manager.setup_experiment()
     assert result is not None
     model, _ = result
+    if checkpoint.is_file():  # rl_zoo3 loaded the model and, beside it, its replay buffer
+        check_checkpoint_pair(model, directory)
     if model.n_envs > 1 and getattr(model, "n_steps", 1) > 1 and not isinstance(model.replay_buffer, AERRReplayBuffer):
         # Turns cut the envs' episodes (StopAtNewEpisode); SB3's n-step windows stop at episode ends only.
         raise ValueError(

@@ -4,6 +4,7 @@ import ast
 import contextlib
 import csv
 import os
+import uuid
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -55,12 +56,34 @@ def save_checkpoint(model: BaseAlgorithm, directory: Path) -> None:
     mid-save keeps its last pair (:func:`load_checkpoint` refuses the rare pair a kill splits between the moves).
     """
     moves = [("model.tmp.zip", "model.zip")]
+    # One token in both files (a model attribute is saved in model.zip's data, the buffer's in its pickle),
+    # so that a resume can tell a pair split by a kill between the moves (check_checkpoint_pair).
+    model.checkpoint_id = uuid.uuid4().hex  # type: ignore[attr-defined]
+    if isinstance(model, OffPolicyAlgorithm) and model.replay_buffer is not None:
+        model.replay_buffer.checkpoint_id = model.checkpoint_id  # type: ignore[attr-defined]
     model.save(directory / moves[0][0])
     if isinstance(model, OffPolicyAlgorithm):
         moves.append(("replay_buffer.tmp.pkl", "replay_buffer.pkl"))
         model.save_replay_buffer(directory / moves[1][0])
     for temporary, final in moves:
         os.replace(directory / temporary, directory / final)
+
+
+def check_checkpoint_pair(model: BaseAlgorithm, directory: Path) -> None:
+    """
+    Make sure an off-policy model resumed from ``directory`` holds the replay buffer saved with it: both
+    carry the token :func:`save_checkpoint` wrote (files saved before the token have none and pass).
+
+    :raises ValueError: the two are from different checkpoints (a run killed while it saved)
+    """
+    if not isinstance(model, OffPolicyAlgorithm) or model.replay_buffer is None:
+        return
+    saved, loaded = getattr(model, "checkpoint_id", None), getattr(model.replay_buffer, "checkpoint_id", None)
+    if saved is not None and loaded is not None and saved != loaded:
+        raise ValueError(
+            f"{directory}: model.zip and replay_buffer.pkl are from different checkpoints (a run killed while it "
+            "saved); remove the folder to start the run again"
+        )
 
 
 def load_checkpoint(cls: type[BaseAlgorithm], directory: Path, env: VecEnv, device: str) -> BaseAlgorithm:
@@ -83,6 +106,7 @@ def load_checkpoint(cls: type[BaseAlgorithm], directory: Path, env: VecEnv, devi
                 "remove the folder to start the run again"
             )
         model.load_replay_buffer(path)
+        check_checkpoint_pair(model, directory)
         buffer = model.replay_buffer
         assert buffer is not None
         rows = model.num_timesteps // model.n_envs
