@@ -215,3 +215,25 @@ def test_fit_cli_refuses_bad_arguments(capsys, tmp_path, argv, expected):
     from sb3_aerr.memory.fit import main as fit_main
 
     assert expected in cli_error(capsys, fit_main, [*argv, "--out", str(tmp_path / "m.zip")])
+
+
+def test_fit_cli_refuses_a_bad_resume_or_buffer(capsys, tmp_path):
+    from sb3_aerr.memory.fit import main as fit_main
+
+    junk = tmp_path / "junk.zip"
+    junk.write_bytes(b"not a zip")
+    buffer = tmp_path / "junk.pkl"
+    buffer.write_bytes(b"not a pickle")
+    out = ["--out", str(tmp_path / "m.zip")]
+    cases = {
+        "--resume goes on training on the data it was fitted on: give that data as --buffer": ["--resume", str(junk)],
+        "--policy-kwargs does not apply with --resume": ["--resume", str(junk), "--buffer", str(buffer)]
+        + ["--policy-kwargs", "{}"],
+        "--learning-rate does not apply with --resume": ["--resume", str(junk), "--buffer", str(buffer)]
+        + ["--learning-rate", "1e-4"],
+        f"--resume {junk}: not a loadable SAC model": ["--resume", str(junk), "--buffer", str(buffer)],
+        f"--buffer {buffer}: not a loadable replay buffer": ["--buffer", str(buffer), "--steps", "1"],
+    }
+    for expected, argv in cases.items():
+        assert expected in cli_error(capsys, fit_main, [*argv, *out]), expected
+    assert not (tmp_path / "m.zip").exists()

@@ -162,6 +162,47 @@ def test_cli_writes_figures_and_metrics(trained, tmp_path):
     assert {"distance_mean", "distance_random"} <= set(metrics["associate"])
     header = (out / "recall_errors.csv").read_text().splitlines()[0]
     assert header.startswith("steps_back,n,mse,psnr,mse_mean_frame")
+    # Run again with fewer strips: the earlier run's outputs are replaced whole, a file of the user's stays.
+    (out / "notes.txt").write_text("mine")
+    memory_main(
+        ["--model", path, "--env", "WideBar-v0", "--episodes", "2", "--out", str(out), "--max-steps-back", "4"]
+        + ["--horizon", "2", "--strip-steps", "3", "--strips", "1"]
+    )
+    assert (out / "recall_0.png").is_file() and not (out / "recall_1.png").exists()
+    assert not (out / "recall_jump_1.png").exists() and not (out / "imagine_1.png").exists()
+    assert (out / "notes.txt").read_text() == "mine"
+    assert json.loads((out / "metrics.json").read_text())["episodes"] == 2
+
+
+class DictCountingEnv(gym.ObservationWrapper):
+    """CountingImageEnv observed as a Dict: the frame beside the step count."""
+
+    def __init__(self) -> None:
+        super().__init__(CountingImageEnv(EPISODE))
+        self.observation_space = gym.spaces.Dict(
+            {"image": self.env.observation_space, "tick": gym.spaces.Box(0.0, 1.0, (1,), np.float32)}
+        )
+
+    def observation(self, observation: np.ndarray) -> dict[str, np.ndarray]:
+        return {"image": observation, "tick": np.array([self.env.unwrapped.t / EPISODE], dtype=np.float32)}
+
+
+def test_cli_on_dict_observations_with_every_prior(tmp_path):
+    # The associative figure was given the bare frame of a Dict observation, and failed after the recall.
+    from tests.test_memory_tools import TINY
+
+    if "DictCounting-v0" not in gym.registry:
+        gym.register("DictCounting-v0", entry_point=DictCountingEnv)
+    kwargs = {**TINY, "features_extractor_kwargs": dict(cnn_output_dim=32)}  # SB3's CombinedExtractor for a Dict
+    model = SAC(AERRPolicy, DummyVecEnv([DictCountingEnv]), learning_starts=100, policy_kwargs=kwargs, device="cpu")
+    model.learn(40)
+    model.save(tmp_path / "dict_model.zip")
+    out = tmp_path / "out"
+    memory_main(
+        ["--model", str(tmp_path / "dict_model.zip"), "--env", "DictCounting-v0", "--episodes", "1"]
+        + ["--out", str(out), "--max-steps-back", "3", "--horizon", "2", "--strip-steps", "2", "--strips", "1"]
+    )
+    assert (out / "associate.png").stat().st_size > 0 and (out / "imagine_0.png").is_file()
 
 
 def test_callback_copies_the_training_env_and_logs_at_the_end(tmp_path, monkeypatch):

@@ -1,5 +1,7 @@
 """Memory tools (issue 4): recall, imagine and associate on AERR models; shapes, seeding, errors."""
 
+import importlib
+
 import numpy as np
 import pytest
 import torch as th
@@ -228,6 +230,53 @@ def test_wrong_shapes_name_both_shapes(tiny, episodes):
         recall(SAC("MlpPolicy", BitMemoryEnv(), device="cpu"), np.zeros(16))
 
 
+def test_bad_inputs_of_the_episode_tools_are_named(tiny, episodes):
+    from sb3_aerr.memory import buffer_episodes, encode_episode
+
+    with pytest.raises(ValueError, match="max_steps must be at least 1"):
+        record_episodes(tiny, CountingImageEnv(EPISODE), n_episodes=1, max_steps=0)
+    with pytest.raises(ValueError, match="not a VecEnv"):
+        record_episodes(tiny, DummyVecEnv([lambda: CountingImageEnv(EPISODE)]), n_episodes=1)
+    record = episodes[0]
+    with pytest.raises(
+        ValueError, match=rf"actions have shape \({record.length - 1}, 2\), expected \[{record.length}, 2\]"
+    ):
+        encode_episode(tiny, record.observations, record.actions[1:])
+    with pytest.raises(ValueError, match=r"scaled to \[-1, 1\]"):
+        encode_episode(tiny, record.observations, 3 * np.ones_like(record.actions))
+    with pytest.raises(ValueError, match="max_episodes must be at least 1"):
+        buffer_episodes(tiny, max_episodes=0)  # episodes[-0:] was every episode
+    with pytest.raises(ValueError, match="holds no steps"):
+        buffer_episodes(SAC(AERRPolicy, DummyVecEnv([lambda: CountingImageEnv(EPISODE)]), policy_kwargs=TINY))
+
+
+def test_imagine_decodes_in_chunks_alike(tiny, episodes, monkeypatch):
+    imagine_module = importlib.import_module("sb3_aerr.memory.imagine")  # the package's name is the function
+
+    whole = imagine(tiny, episodes, horizon=4, n_samples=3, actions="record", seed=1)  # 2 x 3 x 5 = 30 frames
+    monkeypatch.setattr(imagine_module, "DECODE_CHUNK", 7)
+    chunked = imagine(tiny, episodes, horizon=4, n_samples=3, actions="record", seed=1)
+    np.testing.assert_array_equal(chunked.latents, whole.latents)
+    difference = np.abs(chunked.observations.astype(int) - whole.observations.astype(int))
+    assert difference.max() <= 1  # rounding of the same means, decoded in other batches
+    np.testing.assert_allclose(chunked.first_probs, whole.first_probs, rtol=1e-5, atol=1e-6)
+
+
+def test_decoded_float_images_stay_floats():
+    from gymnasium import spaces
+
+    from sb3_aerr.memory.episodes import decoded_to_numpy
+    from sb3_aerr.memory.metrics import psnr
+
+    space = spaces.Box(0.0, 1.0, (1, 36, 36), np.float32)
+    policy = AERRPolicy(space, spaces.Box(-1, 1, (2,), np.float32), lambda _: 1e-3, normalize_images=False, **TINY)
+    means = th.rand(2, 1, 36, 36)
+    decoded = decoded_to_numpy(policy, {"obs": means})["obs"]
+    assert decoded.dtype == np.float32  # was rounded to uint8 0 and 1
+    np.testing.assert_array_equal(decoded, means.numpy())
+    assert np.isnan(psnr(float("nan")))  # a diverged model's error is not a perfect score
+
+
 # --- fitting helpers ----------------------------------------------------------------
 def test_refresh_all_latents_matches_acting():
     """After a full refresh, each stored mu_t is what the agent's memory computes along the stored episode."""
@@ -306,13 +355,22 @@ def test_fit_cli_stops_at_the_update_count_and_writes_its_cost(tmp_path):
     fit.main(
         ["--env", "RoombaDock64-v0", "--steps", "60", "--updates", "7", "--minutes", "5", "--batch-size", "4"]
         + ["--policy-kwargs", json.dumps(tiny), "--out", str(out), "--release", str(tmp_path / "r.zip")]
+        + ["--save-buffer", "--seed", "3"]
     )
+    written = sorted(p.name for p in tmp_path.iterdir() if p.is_file())
+    assert written == ["m.zip", "m_buffer.pkl", "m_fit.json", "r.zip"]  # no temporary file left
     release = SAC.load(tmp_path / "r.zip", device="cpu")  # smaller: no Adam moments, same weights
     assert (tmp_path / "r.zip").stat().st_size < out.stat().st_size
     for a, b in zip(release.policy.parameters(), SAC.load(out, device="cpu").policy.parameters(), strict=True):
         assert th.equal(a, b)
     cost = json.loads((tmp_path / "m_fit.json").read_text())
     assert cost["updates"] == 7 and cost["steps_collected"] == 60 and cost["ms_per_update"] > 0
+    first, last = cost["env_seeds"]  # the collected episodes' env seeds, for held-out ones to keep away from
+    assert first == 3 and last >= first
+    # Resumed on its buffer: trains on, and records no collected seeds.
+    fit.main(["--resume", str(out), "--buffer", str(tmp_path / "m_buffer.pkl"), "--updates", "2", "--out", str(out)])
+    resumed = json.loads((tmp_path / "m_fit.json").read_text())
+    assert resumed["updates"] == 2 and resumed["env_seeds"] is None and resumed["resumed_from"] == str(out)
     model = SAC.load(out, device="cpu")
     assert model.policy.latent_dim == 4 and model.observation_space.shape == (1, 64, 64)
     with pytest.raises(SystemExit) as error:

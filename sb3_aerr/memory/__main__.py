@@ -16,6 +16,7 @@ records ``--episodes`` episodes with the agent (or ``--policy scripted`` / ``ran
 """
 
 import argparse
+import glob
 import json
 import os
 import shutil
@@ -124,11 +125,28 @@ def _finite_or_none(value: Any) -> Any:
     return value
 
 
+#: The names of what :func:`run` writes into ``--out``.
+OUTPUT_PATTERNS: tuple[str, ...] = (
+    "recall_errors.csv",
+    "recall_errors_jump.csv",
+    "recall_errors.png",
+    "recall_[0-9]*.png",
+    "recall_jump_[0-9]*.png",
+    "imagine_errors.csv",
+    "imagine_errors.png",
+    "imagine_[0-9]*.png",
+    "imagine_free.png",
+    "associate.png",
+    "metrics.json",
+)
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """
     Record the episodes, write the figures and the metrics; returns the metrics. Everything is written into a
     staging folder beside ``args.out`` and moved into it at the end, so a run that fails leaves ``args.out`` as
-    it was (no new files beside an earlier run's).
+    it was (no new files beside an earlier run's); one that succeeds replaces an earlier run's outputs whole
+    (:data:`OUTPUT_PATTERNS`), other files in the folder are kept.
     """
     start = time.perf_counter()
     env_kwargs = json.loads(args.env_kwargs) if args.env_kwargs else {}
@@ -144,6 +162,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     try:
         metrics = _write_outputs(model, argparse.Namespace(**{**vars(args), "out": staging}), env_kwargs, start)
         os.makedirs(out, exist_ok=True)
+        # An earlier run's outputs go first (more strips, or a prior this model lacks, would stay beside
+        # the new ones); other files in the folder are left alone.
+        for pattern in OUTPUT_PATTERNS:
+            for stale in glob.glob(os.path.join(glob.escape(out), pattern)):
+                os.remove(stale)
         for name in sorted(os.listdir(staging)):
             os.replace(os.path.join(staging, name), os.path.join(out, name))
     finally:
@@ -198,27 +221,33 @@ def _write_outputs(model: Any, args: argparse.Namespace, env_kwargs: dict[str, A
             os.path.join(args.out, f"recall_jump_{i}.png"),
         )
     if "forward" in priors:
-        horizon = min(args.horizon, min(lengths) - 1)
+        # The table takes every episode longer than the horizon (imagine_errors skips the others); each
+        # strip is cut to its own episode.
+        horizon = min(args.horizon, max(lengths) - 1)
         imagined_table = imagine_errors(model, records, horizon, seed=args.seed)
         write_csv(imagined_table, os.path.join(args.out, "imagine_errors.csv"))
         metrics["imagine"] = imagined_table
         plot_imagine_errors(imagined_table).savefig(os.path.join(args.out, "imagine_errors.png"), dpi=100)
         for i in range(min(args.strips, len(records))):
-            imagined = imagine(model, records[i], horizon, n_samples=3, actions="record", seed=args.seed)
-            true = image_part(records[i].observations)[: horizon + 1]
+            steps = min(horizon, records[i].length - 1)
+            imagined = imagine(model, records[i], steps, n_samples=3, actions="record", seed=args.seed)
+            true = image_part(records[i].observations)[: steps + 1]
             save_png(imagine_strip(imagined, true_frames=true, scale=scale), os.path.join(args.out, f"imagine_{i}.png"))
         actions: Any = None  # the paper's p(Z_t | Z_{t-1}) needs none
         if model.policy.aerr.forward_uses_action:  # the agent's actions, or a scripted episode's
             actions = "policy" if args.policy == "model" else records[0].actions[:horizon]
-        free = imagine(model, None, horizon, n_samples=4, actions=actions, seed=args.seed)
+        free_steps = horizon if args.policy == "model" else min(horizon, records[0].length)
+        free = imagine(model, None, free_steps, n_samples=4, actions=actions, seed=args.seed)
         save_png(imagine_strip(free, scale=scale), os.path.join(args.out, "imagine_free.png"))
     if "associative" in priors:
         metrics["associate"] = associate_errors(
             model, records, max_steps_back=min(16, args.max_steps_back), seed=args.seed
         )
         middle = records[0].length // 2
-        query = image_part(records[0].observations)[middle]
-        assoc = associate(model, query, n_samples=3, seed=args.seed)
+        query = image_part(records[0].observations)[middle]  # the frame drawn
+        observations = records[0].observations  # the observation associated: every part of a Dict one
+        step = {key: value[middle] for key, value in observations.items()} if isinstance(observations, dict) else query
+        assoc = associate(model, step, n_samples=3, seed=args.seed)
         past = recall(model, assoc.latents[0], min(8, args.strip_steps))
         ahead = min(8, records[0].length - 1 - middle)
         # imagined with the recorded actions that followed the query frame

@@ -66,7 +66,9 @@ class MemoryLogCallback(BaseCallback):
         deterministic), ``"scripted"`` (the scripted docking controller: episodes that show the dock
         before the agent can find it), ``"random"``, or a controller object
     :param max_episode_steps: cut recorded episodes after this many steps
-    :param seed: seed of the recorded episodes
+    :param seed: env seed of the first recorded episode (then +1 each), and seed of the sampling: by default
+        1000, as the memory CLI's, away from the seeds that a training run (``seed=0, 1, ...``) and
+        ``memory.fit`` reset their envs with, so that the logged episodes are held out
     :param env_kwargs: keyword arguments of ``gym.make`` when ``env`` is an id
     :param log_at_end: log once more when training ends
     :param verbose: verbosity level
@@ -82,7 +84,7 @@ class MemoryLogCallback(BaseCallback):
         log_steps_back: Sequence[int] = (1, 4, 16, 32),
         controller: Controller | str | None = None,
         max_episode_steps: int | None = None,
-        seed: int = 0,
+        seed: int = 1000,
         env_kwargs: dict[str, Any] | None = None,
         log_at_end: bool = True,
         verbose: int = 0,

@@ -15,7 +15,9 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.preprocessing import is_image_space
+from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_aerr.common.buffers import AERRReplayBuffer
 from sb3_aerr.common.torch_layers import OBS_KEY
 from sb3_aerr.sac.policies import AERRPolicy
 
@@ -151,12 +153,15 @@ def parts_to_tensor(policy: AERRPolicy, parts: dict[str, np.ndarray]) -> th.Tens
 
 
 def decoded_to_numpy(policy: AERRPolicy, decoded: dict[str, th.Tensor]) -> dict[str, np.ndarray]:
-    """Decoded observation means as numpy: uint8 frames for images, floats otherwise."""
+    """
+    Decoded observation means as numpy, in the observation's own dtype and scale: uint8 frames for uint8
+    images (scaled back from [0, 1] when the policy normalises them), floats for float images and vectors.
+    """
     parts = observation_parts(policy.aerr.observation_space)
     out = {}
     for key, value in decoded.items():
         array = value.detach().cpu().numpy()
-        if is_image_part(policy, parts[key]):
+        if is_image_part(policy, parts[key]) and parts[key].dtype == np.uint8:
             scale = 255.0 if policy.aerr.normalize_images else 1.0
             array = np.clip(np.rint(array * scale), 0, 255).astype(np.uint8)
         out[key] = array
@@ -214,6 +219,13 @@ def record_episodes(
     """
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be at least 1, got {n_episodes!r}")
+    if max_steps is not None and max_steps < 1:
+        raise ValueError(f"max_steps must be at least 1 (or None: the env's own end), got {max_steps!r}")
+    if isinstance(env, VecEnv):
+        raise ValueError(
+            "record_episodes plays one Gymnasium env (or a registered id), not a VecEnv: pass e.g. "
+            "gym.make(env_id), or vec_env.envs[0] of a DummyVecEnv"
+        )
     policy = aerr_policy(model)
     policy.set_training_mode(False)
     own_env = isinstance(env, str)
@@ -310,7 +322,21 @@ def encode_episode(
     policy = aerr_policy(model)
     parts = as_model_obs(policy, observations)
     length = next(iter(parts.values())).shape[0]
-    actions = np.asarray(actions, dtype=np.float32).reshape(length, -1)
+    actions = np.asarray(actions, dtype=np.float32)
+    action_dim = policy.aerr.action_dim
+    if actions.shape != (length, action_dim) and not (action_dim == 1 and actions.shape == (length,)):
+        raise ValueError(
+            f"actions have shape {actions.shape}, expected [{length}, {action_dim}]: one action A_t of each of the "
+            f"{length} observations"
+        )
+    actions = actions.reshape(length, action_dim)
+    if not np.all(np.isfinite(actions)):
+        raise ValueError("actions are not finite")
+    if np.any(np.abs(actions) > 1.0 + 1e-6):
+        raise ValueError(
+            "actions must be scaled to [-1, 1], as the replay buffer stores them (policy.scale_action), got values "
+            f"in [{actions.min():.3g}, {actions.max():.3g}]"
+        )
     policy.set_training_mode(False)
     memory = policy.initial_memory(1)
     latents = np.zeros((length, policy.latent_dim), dtype=np.float32)
@@ -343,8 +369,17 @@ def buffer_episodes(
         with the current encoder along each episode
     :param newest: with ``max_episodes``, the most recent episodes (otherwise the oldest)
     """
-    buffer = model.replay_buffer
+    policy = aerr_policy(model)
+    if max_episodes is not None and max_episodes < 1:
+        raise ValueError(f"max_episodes must be at least 1 (or None: all), got {max_episodes!r}")
+    buffer = getattr(model, "replay_buffer", None)
+    if not isinstance(buffer, AERRReplayBuffer):
+        raise ValueError(f"buffer_episodes reads an AERRReplayBuffer, the model has {type(buffer).__name__}")
     size = buffer.size()
+    if size == 0:
+        raise ValueError(
+            "the model's replay buffer holds no steps (loaded without its buffer? model.load_replay_buffer(path))"
+        )
     order = np.argsort(buffer.row_counter[:size])  # rows in add order
     episodes = []
     for env in range(buffer.n_envs):
@@ -362,7 +397,6 @@ def buffer_episodes(
     records = []
     for _, env, rows in episodes:
         obs = {key or OBS_KEY: array[rows, env] for key, array in buffer.observations.items()}
-        policy = aerr_policy(model)
         observations = join_parts(policy, obs)
         if stored_latents:
             records.append(

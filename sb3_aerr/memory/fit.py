@@ -15,7 +15,10 @@ agent acts, then runs
 import argparse
 import json
 import os
+import tempfile
 import time
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -171,7 +174,7 @@ def fit(
         if max_updates is not None:
             chunk = min(chunk, max_updates - steps)
         if save_path is not None and time.monotonic() > next_save:
-            model.save(save_path)
+            replace_atomically(model.save, save_path)
             next_save += 60 * save_minutes
         model.train(gradient_steps=chunk, batch_size=batch_size)
         steps += chunk
@@ -200,7 +203,45 @@ def save_release(model: Any, path: str) -> None:
         optimizers.append(model.ent_coef_optimizer)
     for optimizer in optimizers:
         optimizer.state.clear()
-    model.save(path)
+    replace_atomically(model.save, path)
+
+
+DEFAULT_LEARNING_RATE = 1e-3
+
+
+def replace_atomically(write: Callable[[str], Any], path: str) -> None:
+    """
+    Write ``path`` through ``write(temporary)`` into a temporary file beside it (same suffix), then move
+    that in place: a run killed mid-write keeps the file it had (SB3's ``save`` writes in place).
+    """
+    suffix = os.path.splitext(path)[1]
+    final = path if suffix else path + ".zip"  # as SB3's save names a path without a suffix
+    handle, temporary = tempfile.mkstemp(prefix=".tmp_", suffix=suffix or ".zip", dir=os.path.dirname(final) or ".")
+    os.close(handle)
+    try:
+        write(temporary)
+        os.replace(temporary, final)
+    finally:
+        if os.path.exists(temporary):
+            os.remove(temporary)
+
+
+def resumed_model(parser: argparse.ArgumentParser, path: str, env: gym.Env) -> Any:
+    """The AERR-SAC model saved at ``path``, set on ``env``, or one line (``parser.error``) naming the problem."""
+    from sb3_aerr.common.cli import UsageError, load_sac
+    from sb3_aerr.sac.policies import AERRPolicy
+
+    try:
+        model = load_sac(path, flag="--resume")
+    except UsageError as error:
+        parser.error(str(error))
+    if not isinstance(model.policy, AERRPolicy):
+        parser.error(f"--resume {path}: a {type(model.policy).__name__} model, not an AERR-SAC one")
+    try:
+        model.set_env(env)
+    except ValueError as error:
+        parser.error(f"--resume {path}: does not fit --env ({error})")
+    return model
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -213,7 +254,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--minutes", type=float, default=30.0, help="wall-clock training budget")
     parser.add_argument("--updates", type=int, default=None, help="stop after this many updates (default: --minutes)")
     parser.add_argument("--batch-size", type=int, default=64)
-    parser.add_argument("--learning-rate", type=float, default=1e-3)
+    parser.add_argument(
+        "--learning-rate", type=float, default=None, help="Adam's step size (default 1e-3; with --resume, the model's)"
+    )
     parser.add_argument("--policy-kwargs", default=None, help="JSON, merged over SMALL_IMAGE_KWARGS")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", required=True, help="model path (.zip)")
@@ -243,8 +286,14 @@ def parse_args(parser: argparse.ArgumentParser, argv: list[str] | None) -> tuple
     )
     if not (np.isfinite(args.action_noise) and args.action_noise >= 0):
         parser.error(f"--action-noise must be a finite number >= 0, got {args.action_noise}")
-    if not (np.isfinite(args.learning_rate) and args.learning_rate > 0):
+    if args.learning_rate is not None and not (np.isfinite(args.learning_rate) and args.learning_rate > 0):
         parser.error(f"--learning-rate must be a finite number > 0, got {args.learning_rate}")
+    if args.resume:  # the saved model brings its settings, and its data comes from --buffer
+        if not args.buffer:
+            parser.error("--resume goes on training on the data it was fitted on: give that data as --buffer")
+        for flag, value in (("--policy-kwargs", args.policy_kwargs), ("--learning-rate", args.learning_rate)):
+            if value is not None:
+                parser.error(f"{flag} does not apply with --resume: the saved model keeps its own settings")
     for flag, path in (("--buffer", args.buffer), ("--resume", args.resume)):
         if path and not os.path.isfile(path):
             parser.error(f"{flag} {path}: no such file")
@@ -257,11 +306,19 @@ def parse_args(parser: argparse.ArgumentParser, argv: list[str] | None) -> tuple
     return args, extra
 
 
-def write_summary(model: Any, args: argparse.Namespace, updates: int, train_seconds: float) -> dict[str, Any]:
-    """Write ``OUT_fit.json``, what the fit was and cost (for its README), and return it."""
+def write_summary(
+    model: Any, args: argparse.Namespace, updates: int, train_seconds: float, episodes: int | None = None
+) -> dict[str, Any]:
+    """
+    Write ``OUT_fit.json``, what the fit was and cost (for its README), and return it.
+
+    :param episodes: the episodes collected (their env seeds are ``--seed`` on, one each, so that
+        held-out episodes can keep away from them); ``None`` for data from ``--buffer``
+    """
     summary = dict(
         env=args.env,
         controller=args.controller,
+        env_seeds=None if episodes is None else [args.seed, args.seed + episodes - 1],
         steps_collected=model.replay_buffer.size(),
         updates=updates,
         batch_size=args.batch_size,
@@ -271,8 +328,10 @@ def write_summary(model: Any, args: argparse.Namespace, updates: int, train_seco
         resumed_from=args.resume,
         torch_threads=th.get_num_threads(),
     )
-    with open(os.path.splitext(args.out)[0] + "_fit.json", "w") as handle:
-        json.dump(summary, handle, indent=1, default=str)
+    replace_atomically(
+        lambda path: Path(path).write_text(json.dumps(summary, indent=1, default=str)),
+        os.path.splitext(args.out)[0] + "_fit.json",
+    )
     return summary
 
 
@@ -282,6 +341,7 @@ def main(argv: list[str] | None = None) -> None:
     th.set_num_threads(1)
     import envs  # noqa: F401 - registers the env ids
     from envs.scripted import ScriptedDockingController
+    from sb3_aerr.common.buffers import AERRReplayBuffer
     from sb3_aerr.sac.policies import AERRPolicy
     from sb3_aerr.sac.sac import SAC
 
@@ -291,14 +351,14 @@ def main(argv: list[str] | None = None) -> None:
     except gym.error.Error as error:
         parser.error(f"--env {args.env}: {error}")
     if args.resume:  # go on training a saved model (its optimizer state included)
-        model = SAC.load(args.resume, env=env, device="cpu")
+        model = resumed_model(parser, args.resume, env)
     else:
         model = SAC(
             AERRPolicy,
             env,
             buffer_size=args.steps + 100,
             learning_starts=0,
-            learning_rate=args.learning_rate,
+            learning_rate=DEFAULT_LEARNING_RATE if args.learning_rate is None else args.learning_rate,
             policy_kwargs=kwargs,
             seed=args.seed,
             device="cpu",
@@ -307,8 +367,14 @@ def main(argv: list[str] | None = None) -> None:
     model.set_logger(configure(folder, ["csv", "tensorboard"]))
     start = time.perf_counter()
     controller = ScriptedDockingController() if args.controller == "scripted" else None
+    episodes = None
     if args.buffer:  # reuse collected data (its stored latents get refreshed by the updates)
-        model.load_replay_buffer(args.buffer)
+        try:
+            model.load_replay_buffer(args.buffer)
+        except Exception as error:  # not a pickle, or not a replay buffer
+            parser.error(f"--buffer {args.buffer}: not a loadable replay buffer ({type(error).__name__}: {error})")
+        if not isinstance(model.replay_buffer, AERRReplayBuffer):
+            parser.error(f"--buffer {args.buffer}: a {type(model.replay_buffer).__name__}, not an AERRReplayBuffer")
         print(f"loaded {model.replay_buffer.size()} steps from {args.buffer}", flush=True)
     else:
         episodes = collect(model, env, args.steps, controller, args.action_noise, args.seed)
@@ -318,7 +384,7 @@ def main(argv: list[str] | None = None) -> None:
         refresh_all_latents(model)
         print(f"refreshed all stored latents in {time.perf_counter() - refresh_start:.0f} s", flush=True)
     if args.save_buffer and not args.buffer:  # the observations, for the references of the memory metrics
-        model.save_replay_buffer(os.path.splitext(args.out)[0] + "_buffer.pkl")
+        replace_atomically(model.save_replay_buffer, os.path.splitext(args.out)[0] + "_buffer.pkl")
     train_start = time.perf_counter()
     steps = fit(
         model,
@@ -329,10 +395,10 @@ def main(argv: list[str] | None = None) -> None:
         max_updates=args.updates,
     )
     train_seconds = time.perf_counter() - train_start
-    model.save(args.out)
+    replace_atomically(model.save, args.out)
     if args.save_buffer:  # with its refreshed latents, to resume from
-        model.save_replay_buffer(os.path.splitext(args.out)[0] + "_buffer.pkl")
-    summary = write_summary(model, args, steps, train_seconds)
+        replace_atomically(model.save_replay_buffer, os.path.splitext(args.out)[0] + "_buffer.pkl")
+    summary = write_summary(model, args, steps, train_seconds, episodes)
     if args.release:
         save_release(model, args.release)
     print(

@@ -32,6 +32,10 @@ class Imagination(NamedTuple):
     first_probs: np.ndarray  # sigmoid of the decoded first-step logit           [B, N, H + 1]
 
 
+#: Frames decoded in one call at the end of :func:`imagine` (bounds its memory, not its result).
+DECODE_CHUNK = 2048
+
+
 def _require_forward(policy: Any) -> None:
     if "forward" not in policy.aerr.priors:
         raise ValueError(
@@ -164,12 +168,17 @@ def imagine(
             path.append(z)
             taken.append(action)
         stacked = th.stack(path, dim=1)  # [B * N, H + 1, D]
-        decoded = aerr.decode(stacked.flatten(0, 1))
+        # Decoded in chunks of DECODE_CHUNK frames, so that many starts (imagine_errors) fit in memory.
+        chunks = [aerr.decode(z_chunk) for z_chunk in stacked.flatten(0, 1).split(DECODE_CHUNK)]
+        frames = [decoded_to_numpy(policy, chunk.observations) for chunk in chunks]
         observations = {
-            key: value.reshape(batch, n_samples, horizon + 1, *value.shape[1:])
-            for key, value in decoded_to_numpy(policy, decoded.observations).items()
+            key: np.concatenate([f[key] for f in frames]).reshape(
+                batch, n_samples, horizon + 1, *frames[0][key].shape[1:]
+            )
+            for key in frames[0]
         }
-        first_probs = th.sigmoid(decoded.first_logits).view(batch, n_samples, horizon + 1).cpu().numpy()
+        first_logits = th.cat([chunk.first_logits.reshape(-1) for chunk in chunks])
+        first_probs = th.sigmoid(first_logits).view(batch, n_samples, horizon + 1).cpu().numpy()
         acts = (
             th.stack(taken, dim=1).cpu().numpy()
             if taken

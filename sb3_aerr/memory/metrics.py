@@ -36,7 +36,9 @@ Table = dict[str, list[float]]
 
 
 def psnr(mse: float) -> float:
-    """Peak signal-to-noise ratio (dB) of a mean squared error on [0, 1] images."""
+    """Peak signal-to-noise ratio (dB) of a mean squared error on [0, 1] images (NaN for a NaN error)."""
+    if math.isnan(mse):
+        return float("nan")  # a diverged model: never read as a perfect one
     return float(10.0 * math.log10(1.0 / mse)) if mse > 0 else float("inf")
 
 

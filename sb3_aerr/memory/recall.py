@@ -78,8 +78,9 @@ def recall(
     :param at: the step of each recorded episode to start from (default: its last)
     :param stop_at_first: mark steps beyond a decoded first step (``sigmoid(logit) > 0.5``) as
         not valid; with ``steps_back`` sparse, only the decoded steps are checked
-    :param sample: draw each hop's latent from the decoder's unit-variance Gaussian
-        ``N(mean, temperature^2 I)`` instead of taking its mean
+    :param sample: draw each hop's latent from ``N(mean, temperature^2 I)`` around the lag head's mean
+        instead of taking the mean: isotropic noise of a fixed scale, not the lag term's variances (which
+        ``likelihood`` may calibrate during training and the model does not store)
     :param temperature: standard deviation of the sampled hops
     :param seed: torch seed of the sampling (``None``: the global RNG)
     :return: a :class:`Recollection`
