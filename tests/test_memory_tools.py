@@ -246,6 +246,12 @@ def test_bad_inputs_of_the_episode_tools_are_named(tiny, episodes):
         encode_episode(tiny, record.observations, 3 * np.ones_like(record.actions))
     with pytest.raises(ValueError, match="max_episodes must be at least 1"):
         buffer_episodes(tiny, max_episodes=0)  # episodes[-0:] was every episode
+    from sb3_aerr.memory import associate_errors, imagine_errors
+
+    with pytest.raises(ValueError, match="stride must be at least 1, got 0"):
+        imagine_errors(tiny, episodes, horizon=2, stride=0)
+    with pytest.raises(ValueError, match="stride must be at least 1, got 0"):
+        associate_errors(tiny, episodes, stride=0)
     with pytest.raises(ValueError, match="holds no steps"):
         buffer_episodes(SAC(AERRPolicy, DummyVecEnv([lambda: CountingImageEnv(EPISODE)]), policy_kwargs=TINY))
 

@@ -189,6 +189,8 @@ def imagine_errors(
         matching ``psnr`` columns
     """
     policy = aerr_policy(model)
+    if stride < 1:
+        raise ValueError(f"stride must be at least 1, got {stride!r}")
     starts = [(i, t) for i, r in enumerate(episodes) for t in range(0, r.length - horizon, stride)]
     if not starts:
         raise ValueError(f"no recorded episode is longer than the horizon {horizon}")
@@ -243,6 +245,8 @@ def associate_errors(
         ``mse_associated`` from the prior's mean at the last step, ``mse_mean_frame``)
     """
     policy = aerr_policy(model)
+    if stride < 1:
+        raise ValueError(f"stride must be at least 1, got {stride!r}")
     steps = [(i, t) for i, r in enumerate(episodes) for t in range(0, r.length, stride)]
     if not steps:
         raise ValueError("associate_errors needs at least one recorded episode")
