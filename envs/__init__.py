@@ -14,7 +14,9 @@ Registration is by entry-point string: importing this package is cheap and does 
 PyBullet, which loads when an env is first made (``gym.make``) or when ``RoombaDockEnv`` is
 first read from this package. ``import sb3_aerr`` imports this package too, so the ids work in
 ``SAC(AERRPolicy, "RoombaDock-v0")`` and in ``SubprocVecEnv`` workers started by spawn or
-forkserver (the entry point names the module, which each worker imports).
+forkserver from a script (each worker imports the script, and with it this package). Where the
+workers cannot import the caller (a notebook, an interactive session), name the module in the id:
+``gym.make("envs:RoombaDock-v0")``, which makes Gymnasium import this package first.
 
 This package does not import ``sb3_aerr``.
 """

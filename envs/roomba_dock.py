@@ -71,17 +71,18 @@ def reward_terms(
     - ``success``: ``success_bonus`` on the docking step (both modes);
     - ``progress``: ``gamma * phi_after - phi_before`` (shaped only; ``phi_after`` is taken as 0 on the
       docking step, the terminal state, so the shaping stays potential-based);
-    - ``contact``: ``-contact_cost`` if a wall or an obstacle touches the robot after the step (shaped only).
+    - ``contact``: ``-contact_cost`` if a wall or an obstacle touches the robot during the step (in any of
+      its 6 physics substeps; shaped only).
 
     :param phi_before: potential of the pose before the step
     :param phi_after: potential of the pose after the step
     :param success: whether the step docked
-    :param in_contact: whether a wall or an obstacle touches the robot after the step
+    :param in_contact: whether a wall or an obstacle touched the robot during the step
     :param reward_mode: ``"shaped"`` or ``"sparse"``
     :param gamma: discount of the shaping term
     :param step_cost: cost of each step
     :param success_bonus: bonus for docking
-    :param contact_cost: cost of a step that ends in contact
+    :param contact_cost: cost of a step with contact
     :return: a dict with keys ``step``, ``success``, ``progress`` and ``contact``
     """
     terms = {"step": -step_cost, "success": success_bonus if success else 0.0, "progress": 0.0, "contact": 0.0}
@@ -142,7 +143,7 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
 
     - ``reward_mode="sparse"``: ``r = -step_cost + success_bonus * [docked]`` (defaults 0.05 and 10);
     - ``reward_mode="shaped"`` (default): sparse plus ``gamma * phi(s') - phi(s)`` (``phi(s') = 0`` on
-      docking) minus ``contact_cost`` (0.1) for a step that ends touching a wall or obstacle, where
+      docking) minus ``contact_cost`` (0.1) for a step that touches a wall or obstacle (in any of its substeps), where
       ``phi(s) = -potential_scale * (d + heading_weight * max(0, 1 - d / heading_radius) * |e|)``
       (defaults 10 per metre, 0.3 m per radian and 1 m). Driving straight at the dock at full speed
       earns about 0.3 a step; a reward of this size keeps SAC's entropy bonus from drowning the shaping.
@@ -202,7 +203,7 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
     :param gamma: discount of the shaping term ``gamma * phi(s') - phi(s)``; 1 by default, see Rewards
     :param step_cost: cost of each step
     :param success_bonus: bonus for docking
-    :param contact_cost: cost of a step ending in contact with a wall or obstacle (shaped only)
+    :param contact_cost: cost of a step with contact with a wall or obstacle, in any of its substeps (shaped only)
     :param heading_weight: metres of distance a radian of heading error is worth in the potential at the dock
     :param heading_radius: distance within which the heading error counts in the potential (m)
     :param potential_scale: potential units per metre
@@ -417,10 +418,13 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
         """Draw a new room from ``self.np_random`` and start an episode.
 
         :param seed: seeds ``np_random``; the seed alone fixes room, obstacles, dock and start pose
-        :param options: ``{"robot_pose": (x, y, yaw)}`` starts the robot at that world pose instead
+        :param options: ``{"robot_pose": (x, y, yaw)}`` starts the robot at that world pose instead (finite,
+            with ``(x, y)`` inside the room; nothing checks obstacles, as a testing hook may want contact)
         :return: observation and info
+        :raises ValueError: an unknown option, or a pose that is not three finite numbers or lies outside the room
         """
         self._check_open()
+        pose = self._checked_pose_option(options)
         super().reset(seed=seed)
         layout = sample_layout(
             self.np_random,
@@ -432,8 +436,13 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
         )
         self._scene.build(layout)
         self._docked = layout.docked_pose()
-        if options and "robot_pose" in options:
-            x, y, yaw = options["robot_pose"]
+        if pose is not None:
+            x, y, yaw = pose
+            if layout.distance_to_walls(x, y) <= 0:
+                raise ValueError(
+                    f"options['robot_pose'] = {pose}: (x, y) is outside this room "
+                    f"(|x| < {layout.width / 2:.3f}, |y| < {layout.depth / 2:.3f})"
+                )
             self._scene.set_robot_pose(x, y, yaw)
         self._steps = 0
         self._collisions = 0
@@ -441,6 +450,28 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
         d, e = self._dock_error()
         self._phi = self._potential(d, e)
         return self._observation(d, e), self._info(d, e, False)
+
+    @staticmethod
+    def _checked_pose_option(options: dict[str, Any] | None) -> tuple[float, float, float] | None:
+        """The ``robot_pose`` of ``reset``'s options, checked (``None`` if not given)."""
+        unknown = set(options or {}) - {"robot_pose"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}: RoombaDockEnv takes 'robot_pose' only")
+        if not options or "robot_pose" not in options:
+            return None
+        pose = np.asarray(options["robot_pose"], dtype=np.float64)
+        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+            raise ValueError(
+                f"options['robot_pose'] must be three finite numbers (x, y, yaw), got {options['robot_pose']!r}"
+            )
+        x, y, yaw = (float(v) for v in pose)
+        return x, y, yaw
+
+    def __getstate__(self) -> dict[str, Any]:
+        raise TypeError(
+            "RoombaDockEnv holds a PyBullet connection and cannot be pickled or copied: make the env in each process "
+            "instead, e.g. SubprocVecEnv([lambda: gym.make('RoombaDock-v0')] * n)"
+        )
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         """Drive for 0.1 s (6 substeps of 1/60 s).

@@ -213,6 +213,7 @@ class ScriptedDockingController:
         self.path: list[tuple[float, float]] = []
         self._index = 0
         self._final = False
+        self._layout: Any = None  # the room the path was planned in
 
     def reset(self, env: RoombaDockEnv) -> None:
         """Plan the path of the new episode.
@@ -220,6 +221,7 @@ class ScriptedDockingController:
         :param env: the unwrapped env, already reset
         """
         layout = env.layout
+        self._layout = layout  # act() checks that the env is still in this episode's room
         free, xs, ys = free_space_grid(layout, self.resolution, self.clearance)
         gx, gy, _ = env.dock_frame_to_world(-self.approach_distance, 0.0, 0.0)
         x, y, _ = env.robot_pose
@@ -247,7 +249,10 @@ class ScriptedDockingController:
         :param obs: ignored
         :param env: the unwrapped env
         :return: the action
+        :raises RuntimeError: before :meth:`reset`, or in a room :meth:`reset` did not plan for
         """
+        if self._layout is None or env.layout is not self._layout:
+            raise RuntimeError("ScriptedDockingController: call reset(env) after each env.reset(), before act()")
         x, y, yaw = env.robot_pose
         if not self._final:
             # Advance the pursuit point along the path.
@@ -278,6 +283,7 @@ def evaluate_controller(
     n_episodes: int = 20,
     seed: int = 0,
     env_kwargs: dict[str, Any] | None = None,
+    max_steps: int = 500,
 ) -> dict[str, float]:
     """Run ``controller`` for ``n_episodes`` seeded episodes (episode ``i`` resets with ``seed + i``).
 
@@ -286,22 +292,29 @@ def evaluate_controller(
     :param n_episodes: number of episodes
     :param seed: seed of the first episode
     :param env_kwargs: keyword arguments for ``gym.make`` when an id is given
+    :param max_steps: end an episode after this many steps, as the registered ids' time limit does (a
+        bare ``RoombaDockEnv`` has none, and a controller that never docks would run forever)
     :return: ``success_rate``, ``mean_time_to_dock`` (s, over docked episodes; NaN if none),
         ``mean_episode_steps``, ``mean_return``, ``mean_collisions`` and ``n_episodes``
     """
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be at least 1, got {n_episodes!r}")
+    if max_steps < 1:
+        raise ValueError(f"max_steps must be at least 1, got {max_steps!r}")
     own = isinstance(env_id_or_env, str)
+    if env_kwargs and not own:
+        raise ValueError("env_kwargs apply to an env id; an env passed in is used as it is")
     env = gym.make(env_id_or_env, **(env_kwargs or {})) if isinstance(env_id_or_env, str) else env_id_or_env
-    base = env.unwrapped
-    assert isinstance(base, RoombaDockEnv), "evaluate_controller needs a RoombaDockEnv"
     successes, times, lengths, returns, collisions = 0, [], [], [], []
     try:
+        base = env.unwrapped
+        if not isinstance(base, RoombaDockEnv):
+            raise ValueError(f"evaluate_controller needs a RoombaDockEnv, got {type(base).__name__}")
         for i in range(n_episodes):
             obs, info = env.reset(seed=seed + i)
             controller.reset(base)
             done, steps, ret = False, 0, 0.0
-            while not done:
+            while not done and steps < max_steps:  # the registered ids' time limit, for a bare env too
                 obs, reward, terminated, truncated, info = env.step(controller.act(obs, base))
                 ret += float(reward)
                 steps += 1

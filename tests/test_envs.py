@@ -353,6 +353,35 @@ def test_bad_kwargs(kwargs: dict, name: str) -> None:
         RoombaDockEnv(**kwargs)
 
 
+def test_reset_options_are_checked() -> None:
+    env = make_base()
+    env.reset(seed=0, options={"robot_pose": (0.0, 0.0, 0.5)})
+    assert env.robot_pose[:2] == pytest.approx((0.0, 0.0), abs=1e-9)
+    cases = {
+        "unknown reset options \\['pose'\\]": {"pose": (0.0, 0.0, 0.0)},
+        "must be three finite numbers": {"robot_pose": (math.nan, 0.0, 0.0)},
+        "three finite numbers \\(x, y, yaw\\), got \\(0.0, 0.0\\)": {"robot_pose": (0.0, 0.0)},
+        "is outside this room": {"robot_pose": (100.0, 0.0, 0.0)},
+    }
+    for message, options in cases.items():
+        with pytest.raises(ValueError, match=message):
+            env.reset(seed=0, options=options)
+    env.close()
+
+
+def test_the_env_refuses_to_be_copied_or_pickled() -> None:
+    # A copy would drive the same PyBullet client, and its garbage collection disconnect the original's.
+    import copy
+    import pickle
+
+    env = make_base()
+    for duplicate in (copy.deepcopy, pickle.dumps):
+        with pytest.raises(TypeError, match="cannot be pickled or copied: make the env in each process"):
+            duplicate(env)
+    env.reset(seed=0)  # still connected
+    env.close()
+
+
 def test_close_idempotent() -> None:
     env = gym.make("RoombaDock-v0")
     env.reset(seed=0)

@@ -98,6 +98,30 @@ def test_bad_arguments() -> None:
         evaluate_controller("RoombaDockState-v0", RandomController(0), n_episodes=0)
     with pytest.raises(ValueError, match="lookahead"):
         ScriptedDockingController(lookahead=0.0)
+    with pytest.raises(ValueError, match="needs a RoombaDockEnv, got PendulumEnv"):
+        evaluate_controller("Pendulum-v1", RandomController(0), n_episodes=1)
+    bare = RoombaDockEnv(obs_mode="state")
+    with pytest.raises(ValueError, match="env_kwargs apply to an env id"):
+        evaluate_controller(bare, RandomController(0), n_episodes=1, env_kwargs={"image_size": 64})
+    # A bare env has no time limit: max_steps ends the episodes a controller that never docks would not.
+    result = evaluate_controller(bare, RandomController(0), n_episodes=2, max_steps=30)
+    assert result["mean_episode_steps"] == 30.0 and result["success_rate"] == 0.0
+    bare.close()
+
+
+def test_the_scripted_controller_refuses_a_room_it_did_not_plan() -> None:
+    env = gym.make("RoombaDockState-v0")
+    base = env.unwrapped
+    controller = ScriptedDockingController()
+    obs, _ = env.reset(seed=4)
+    with pytest.raises(RuntimeError, match=r"call reset\(env\) after each env.reset\(\)"):
+        controller.act(obs, base)  # no path planned yet
+    controller.reset(base)
+    controller.act(obs, base)
+    obs, _ = env.reset(seed=5)  # a new room, the old path
+    with pytest.raises(RuntimeError, match="call reset"):
+        controller.act(obs, base)
+    env.close()
 
 
 def test_scripted_frames_strip() -> None:
