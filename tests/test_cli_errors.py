@@ -237,3 +237,15 @@ def test_fit_cli_refuses_a_bad_resume_or_buffer(capsys, tmp_path):
     for expected, argv in cases.items():
         assert expected in cli_error(capsys, fit_main, [*argv, *out]), expected
     assert not (tmp_path / "m.zip").exists()
+
+
+def test_a_foreign_envs_package_is_named(tmp_path):
+    # `envs` is a common top-level name (pomdp-baselines has one): run from beside another, sb3_aerr says so.
+    (tmp_path / "envs").mkdir()
+    (tmp_path / "envs" / "__init__.py").write_text("")
+    result = subprocess.run(
+        [sys.executable, "-c", "import sb3_aerr"], cwd=tmp_path, capture_output=True, text=True, timeout=300
+    )
+    assert result.returncode != 0
+    assert "sb3_aerr needs its own `envs` package, but `import envs` found" in result.stderr
+    assert str(tmp_path / "envs") in result.stderr
