@@ -252,6 +252,12 @@ def test_callback_copies_the_training_env_and_logs_at_the_end(tmp_path, monkeypa
     with pytest.raises(RuntimeError, match="closed"):
         made[2].reset()
     assert len(made) == 4 and made[3].spec is not None and made[3].spec.max_episode_steps == 40
+    callback.log_memory()  # after training again (made anew from the spec), then closed by hand
+    assert len(made) == 5
+    callback.close()
+    assert callback.eval_env is None
+    with pytest.raises(RuntimeError, match="closed"):
+        made[4].reset()
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     events = EventAccumulator(str(tmp_path))

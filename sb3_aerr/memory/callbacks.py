@@ -56,7 +56,8 @@ class MemoryLogCallback(BaseCallback):
         training starts, so ``log_memory()`` after training still works once the training env is closed). An env
         the callback makes (from an id or the spec) is closed when training ends and made again by
         the next ``learn()`` or ``log_memory()`` (SB3's ``EventCallback`` does not pass on the end of
-        training, so under ``EveryNTimesteps`` it stays open); an env passed in is left to its owner to close
+        training, so under ``EveryNTimesteps`` it stays open; :meth:`close` closes it, as after a
+        ``log_memory()`` call past training); an env passed in is left to its owner to close
     :param every_n_steps: environment steps between two logs
     :param n_episodes: episodes recorded each time
     :param max_steps_back: steps back recalled
@@ -146,6 +147,10 @@ class MemoryLogCallback(BaseCallback):
             self._last_log = self.num_timesteps
             self.log_memory()
             self.logger.dump(self.num_timesteps)
+        self.close()
+
+    def close(self) -> None:
+        """Close the evaluation env if the callback made it (``log_memory()`` after training makes one)."""
         if self._owns_env and self.eval_env is not None:
             self.eval_env.close()
             self.eval_env = None
