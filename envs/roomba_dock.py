@@ -434,16 +434,15 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
             self.max_obstacles,
             self.min_start_distance,
         )
+        if pose is not None and layout.distance_to_walls(pose[0], pose[1]) <= 0:  # before anything changes
+            raise ValueError(
+                f"options['robot_pose'] = {pose}: (x, y) is outside this room "
+                f"(|x| < {layout.width / 2:.3f}, |y| < {layout.depth / 2:.3f})"
+            )
         self._scene.build(layout)
         self._docked = layout.docked_pose()
         if pose is not None:
-            x, y, yaw = pose
-            if layout.distance_to_walls(x, y) <= 0:
-                raise ValueError(
-                    f"options['robot_pose'] = {pose}: (x, y) is outside this room "
-                    f"(|x| < {layout.width / 2:.3f}, |y| < {layout.depth / 2:.3f})"
-                )
-            self._scene.set_robot_pose(x, y, yaw)
+            self._scene.set_robot_pose(*pose)
         self._steps = 0
         self._collisions = 0
         self._in_contact = False

@@ -283,7 +283,7 @@ def evaluate_controller(
     n_episodes: int = 20,
     seed: int = 0,
     env_kwargs: dict[str, Any] | None = None,
-    max_steps: int = 500,
+    max_steps: int | None = None,
 ) -> dict[str, float]:
     """Run ``controller`` for ``n_episodes`` seeded episodes (episode ``i`` resets with ``seed + i``).
 
@@ -292,14 +292,15 @@ def evaluate_controller(
     :param n_episodes: number of episodes
     :param seed: seed of the first episode
     :param env_kwargs: keyword arguments for ``gym.make`` when an id is given
-    :param max_steps: end an episode after this many steps, as the registered ids' time limit does (a
-        bare ``RoombaDockEnv`` has none, and a controller that never docks would run forever)
+    :param max_steps: end an episode after this many steps; ``None``: the env's own time limit
+        (``env.spec.max_episode_steps``), else 500, the registered ids' (a bare ``RoombaDockEnv`` has none, and a
+        controller that never docks would run forever)
     :return: ``success_rate``, ``mean_time_to_dock`` (s, over docked episodes; NaN if none),
         ``mean_episode_steps``, ``mean_return``, ``mean_collisions`` and ``n_episodes``
     """
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be at least 1, got {n_episodes!r}")
-    if max_steps < 1:
+    if max_steps is not None and max_steps < 1:
         raise ValueError(f"max_steps must be at least 1, got {max_steps!r}")
     own = isinstance(env_id_or_env, str)
     if env_kwargs and not own:
@@ -310,6 +311,9 @@ def evaluate_controller(
         base = env.unwrapped
         if not isinstance(base, RoombaDockEnv):
             raise ValueError(f"evaluate_controller needs a RoombaDockEnv, got {type(base).__name__}")
+        if max_steps is None:
+            limit = env.spec.max_episode_steps if env.spec is not None else None
+            max_steps = limit or 500
         for i in range(n_episodes):
             obs, info = env.reset(seed=seed + i)
             controller.reset(base)

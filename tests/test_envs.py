@@ -363,9 +363,11 @@ def test_reset_options_are_checked() -> None:
         "three finite numbers \\(x, y, yaw\\), got \\(0.0, 0.0\\)": {"robot_pose": (0.0, 0.0)},
         "is outside this room": {"robot_pose": (100.0, 0.0, 0.0)},
     }
+    layout = env.layout
     for message, options in cases.items():
         with pytest.raises(ValueError, match=message):
             env.reset(seed=0, options=options)
+        assert env.layout is layout  # refused before the room was rebuilt
     env.close()
 
 

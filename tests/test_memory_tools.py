@@ -252,6 +252,8 @@ def test_bad_inputs_of_the_episode_tools_are_named(tiny, episodes):
         imagine_errors(tiny, episodes, horizon=2, stride=0)
     with pytest.raises(ValueError, match="stride must be at least 1, got 0"):
         associate_errors(tiny, episodes, stride=0)
+    with pytest.raises(ValueError, match="pass the model, not its policy"):
+        buffer_episodes(tiny.policy)
     with pytest.raises(ValueError, match="holds no steps"):
         buffer_episodes(SAC(AERRPolicy, DummyVecEnv([lambda: CountingImageEnv(EPISODE)]), policy_kwargs=TINY))
 
@@ -382,3 +384,26 @@ def test_fit_cli_stops_at_the_update_count_and_writes_its_cost(tmp_path):
     with pytest.raises(SystemExit) as error:
         fit.main(["--updates", "0", "--out", str(tmp_path / "x.zip")])
     assert error.value.code == 2
+
+
+def test_fit_writes_files_whole_into_new_folders(tmp_path):
+    import os
+    import stat
+    from pathlib import Path
+
+    from sb3_aerr.memory.fit import replace_atomically
+
+    target = tmp_path / "new" / "deeper" / "x.json"
+    replace_atomically(lambda path: Path(path).write_text("{}"), str(target))  # SB3's save makes folders too
+    assert target.read_text() == "{}" and os.listdir(target.parent) == ["x.json"]
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(target.stat().st_mode) == 0o666 & ~umask  # a plain file's mode, not mkstemp's 0600
+
+    def killed(path):
+        Path(path).write_text("half")
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        replace_atomically(killed, str(target))
+    assert target.read_text() == "{}" and os.listdir(target.parent) == ["x.json"]  # the old file, no temporary

@@ -107,6 +107,11 @@ def test_bad_arguments() -> None:
     result = evaluate_controller(bare, RandomController(0), n_episodes=2, max_steps=30)
     assert result["mean_episode_steps"] == 30.0 and result["success_rate"] == 0.0
     bare.close()
+    # By default an env's own time limit, not 500 (a longer one is kept, a shorter one ends the episodes).
+    limited = evaluate_controller(
+        "RoombaDockState-v0", RandomController(0), n_episodes=1, env_kwargs={"max_episode_steps": 40}
+    )
+    assert limited["mean_episode_steps"] == 40.0
 
 
 def test_the_scripted_controller_refuses_a_room_it_did_not_plan() -> None:

@@ -640,3 +640,6 @@ def test_curves_refuses_a_model_beside_another_checkpoints_buffer(tmp_path: Path
     (run / "replay_buffer.pkl").write_bytes(earlier)
     with pytest.raises(ValueError, match="from different checkpoints"):
         curves.main([*common, "--steps", "900", "--eval-freq", "300"])
+    (run / "replay_buffer.pkl").unlink()  # killed before the first buffer move: rl_zoo3 would start an empty one
+    with pytest.raises(ValueError, match="has model.zip but no replay_buffer.pkl"):
+        curves.main([*common, "--steps", "900", "--eval-freq", "300"])

@@ -246,6 +246,11 @@ def make_run(
     checkpoint = checkpoint_path(out, name, seed)
     directory = checkpoint.parent
     check_params(directory, params or {})
+    if checkpoint.is_file() and not (directory / "replay_buffer.pkl").is_file():
+        raise ValueError(
+            f"{directory} has model.zip but no replay_buffer.pkl (a run killed while it saved): resuming would train "
+            "on an empty buffer; remove the folder to start the run again"
+        )
     manager = _manager(
         name,
         seed,

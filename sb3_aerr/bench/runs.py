@@ -72,14 +72,15 @@ def save_checkpoint(model: BaseAlgorithm, directory: Path) -> None:
 def check_checkpoint_pair(model: BaseAlgorithm, directory: Path) -> None:
     """
     Make sure an off-policy model resumed from ``directory`` holds the replay buffer saved with it: both
-    carry the token :func:`save_checkpoint` wrote (files saved before the token have none and pass).
+    carry the token :func:`save_checkpoint` wrote (a model saved before the tokens has none and passes; a model
+    with one needs its own buffer's).
 
     :raises ValueError: the two are from different checkpoints (a run killed while it saved)
     """
     if not isinstance(model, OffPolicyAlgorithm) or model.replay_buffer is None:
         return
     saved, loaded = getattr(model, "checkpoint_id", None), getattr(model.replay_buffer, "checkpoint_id", None)
-    if saved is not None and loaded is not None and saved != loaded:
+    if saved is not None and loaded != saved:  # another checkpoint's buffer, or one from before the tokens
         raise ValueError(
             f"{directory}: model.zip and replay_buffer.pkl are from different checkpoints (a run killed while it "
             "saved); remove the folder to start the run again"

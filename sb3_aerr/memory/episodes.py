@@ -372,7 +372,9 @@ def buffer_episodes(
     policy = aerr_policy(model)
     if max_episodes is not None and max_episodes < 1:
         raise ValueError(f"max_episodes must be at least 1 (or None: all), got {max_episodes!r}")
-    buffer = getattr(model, "replay_buffer", None)
+    if not hasattr(model, "replay_buffer"):
+        raise ValueError("buffer_episodes reads the model's replay buffer: pass the model, not its policy")
+    buffer = model.replay_buffer
     if not isinstance(buffer, AERRReplayBuffer):
         raise ValueError(f"buffer_episodes reads an AERRReplayBuffer, the model has {type(buffer).__name__}")
     size = buffer.size()

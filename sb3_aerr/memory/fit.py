@@ -216,10 +216,15 @@ def replace_atomically(write: Callable[[str], Any], path: str) -> None:
     """
     suffix = os.path.splitext(path)[1]
     final = path if suffix else path + ".zip"  # as SB3's save names a path without a suffix
-    handle, temporary = tempfile.mkstemp(prefix=".tmp_", suffix=suffix or ".zip", dir=os.path.dirname(final) or ".")
+    folder = os.path.dirname(final) or "."
+    os.makedirs(folder, exist_ok=True)  # as SB3's save makes it
+    handle, temporary = tempfile.mkstemp(prefix=".tmp_", suffix=suffix or ".zip", dir=folder)
     os.close(handle)
+    umask = os.umask(0)
+    os.umask(umask)
     try:
         write(temporary)
+        os.chmod(temporary, 0o666 & ~umask)  # a plain file's mode, not mkstemp's 0600
         os.replace(temporary, final)
     finally:
         if os.path.exists(temporary):
