@@ -76,7 +76,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_aerr import zoo
-from sb3_aerr.bench.runs import check_checkpoint_pair, check_params, save_checkpoint, write_csv
+from sb3_aerr.bench.runs import check_checkpoint_pair, check_params, require_buffer_file, save_checkpoint, write_csv
 from sb3_aerr.common.buffers import AERRReplayBuffer
 from sb3_aerr.common.callbacks import DockingStatsCallback, episode_time_to_dock
 
@@ -246,11 +246,8 @@ def make_run(
     checkpoint = checkpoint_path(out, name, seed)
     directory = checkpoint.parent
     check_params(directory, params or {})
-    if checkpoint.is_file() and not (directory / "replay_buffer.pkl").is_file():
-        raise ValueError(
-            f"{directory} has model.zip but no replay_buffer.pkl (a run killed while it saved): resuming would train "
-            "on an empty buffer; remove the folder to start the run again"
-        )
+    if checkpoint.is_file():  # rl_zoo3 would start an empty buffer where the file is missing
+        require_buffer_file(directory)
     manager = _manager(
         name,
         seed,

@@ -69,6 +69,21 @@ def save_checkpoint(model: BaseAlgorithm, directory: Path) -> None:
         os.replace(directory / temporary, directory / final)
 
 
+def require_buffer_file(directory: Path) -> Path:
+    """
+    The ``replay_buffer.pkl`` beside an off-policy run's ``model.zip`` in ``directory``.
+
+    :raises ValueError: it is missing (a run killed while it saved its first checkpoint)
+    """
+    path = directory / "replay_buffer.pkl"
+    if not path.is_file():
+        raise ValueError(
+            f"{directory} has model.zip but no replay_buffer.pkl (a run killed while it saved): resuming would train "
+            "on an empty buffer; remove the folder to start the run again"
+        )
+    return path
+
+
 def check_checkpoint_pair(model: BaseAlgorithm, directory: Path) -> None:
     """
     Make sure an off-policy model resumed from ``directory`` holds the replay buffer saved with it: both
@@ -100,12 +115,7 @@ def load_checkpoint(cls: type[BaseAlgorithm], directory: Path, env: VecEnv, devi
     """
     model = cls.load(directory / "model.zip", env=env, device=device)
     if isinstance(model, OffPolicyAlgorithm):
-        path = directory / "replay_buffer.pkl"
-        if not path.is_file():
-            raise ValueError(
-                f"{directory} has model.zip but no replay_buffer.pkl: resuming would train on an empty buffer; "
-                "remove the folder to start the run again"
-            )
+        path = require_buffer_file(directory)
         model.load_replay_buffer(path)
         check_checkpoint_pair(model, directory)
         buffer = model.replay_buffer

@@ -40,3 +40,18 @@ def load_sac(path: str, device: str = "cpu", flag: str = "--model") -> Any:
         return SAC.load(file, device=device)
     except Exception as error:  # a zip that SB3 cannot read, or a model of another algorithm
         raise UsageError(f"{flag} {path}: not a loadable SAC model ({type(error).__name__}: {error})") from None
+
+
+def load_replay_buffer(model: Any, path: str, flag: str = "--buffer") -> None:
+    """
+    Load a replay buffer saved by ``save_replay_buffer`` into ``model``.
+
+    :param model: the model it belongs to
+    :param path: the file
+    :param flag: the command-line option that named the file, for the error message
+    :raises UsageError: a file SB3 cannot load as a replay buffer (not a pickle, or not a buffer)
+    """
+    try:
+        model.load_replay_buffer(path)
+    except Exception as error:
+        raise UsageError(f"{flag} {path}: not a loadable replay buffer ({type(error).__name__}: {error})") from None

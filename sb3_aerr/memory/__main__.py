@@ -30,7 +30,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.preprocessing import is_image_space
 
-from sb3_aerr.common.cli import UsageError, load_sac, require_at_least
+from sb3_aerr.common.cli import UsageError, load_replay_buffer, load_sac, require_at_least
 from sb3_aerr.memory.associate import associate
 from sb3_aerr.memory.callbacks import named_controller
 from sb3_aerr.memory.episodes import observation_parts, record_episodes
@@ -152,10 +152,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     env_kwargs = json.loads(args.env_kwargs) if args.env_kwargs else {}
     model = load_checked(args.model, args.env, env_kwargs, args.device)
     if args.buffer:  # the references (mean frame, random latents) come from the training buffer
-        try:
-            model.load_replay_buffer(args.buffer)
-        except Exception as error:
-            raise UsageError(f"--buffer {args.buffer}: not a loadable replay buffer ({type(error).__name__})") from None
+        load_replay_buffer(model, args.buffer)
     out = os.path.abspath(args.out)
     os.makedirs(os.path.dirname(out), exist_ok=True)
     staging = tempfile.mkdtemp(prefix=f".{os.path.basename(out)}.", dir=os.path.dirname(out))
@@ -236,7 +233,7 @@ def _write_outputs(model: Any, args: argparse.Namespace, env_kwargs: dict[str, A
         actions: Any = None  # the paper's p(Z_t | Z_{t-1}) needs none
         if model.policy.aerr.forward_uses_action:  # the agent's actions, or a scripted episode's
             actions = "policy" if args.policy == "model" else records[0].actions[:horizon]
-        free_steps = horizon if args.policy == "model" else min(horizon, records[0].length)
+        free_steps = min(horizon, len(actions)) if isinstance(actions, np.ndarray) else horizon  # recorded: as many
         free = imagine(model, None, free_steps, n_samples=4, actions=actions, seed=args.seed)
         save_png(imagine_strip(free, scale=scale), os.path.join(args.out, "imagine_free.png"))
     if "associative" in priors:

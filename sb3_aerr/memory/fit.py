@@ -347,6 +347,7 @@ def main(argv: list[str] | None = None) -> None:
     import envs  # noqa: F401 - registers the env ids
     from envs.scripted import ScriptedDockingController
     from sb3_aerr.common.buffers import AERRReplayBuffer
+    from sb3_aerr.common.cli import UsageError, load_replay_buffer
     from sb3_aerr.sac.policies import AERRPolicy
     from sb3_aerr.sac.sac import SAC
 
@@ -375,9 +376,9 @@ def main(argv: list[str] | None = None) -> None:
     episodes = None
     if args.buffer:  # reuse collected data (its stored latents get refreshed by the updates)
         try:
-            model.load_replay_buffer(args.buffer)
-        except Exception as error:  # not a pickle, or not a replay buffer
-            parser.error(f"--buffer {args.buffer}: not a loadable replay buffer ({type(error).__name__}: {error})")
+            load_replay_buffer(model, args.buffer)
+        except UsageError as error:
+            parser.error(str(error))
         if not isinstance(model.replay_buffer, AERRReplayBuffer):
             parser.error(f"--buffer {args.buffer}: a {type(model.replay_buffer).__name__}, not an AERRReplayBuffer")
         print(f"loaded {model.replay_buffer.size()} steps from {args.buffer}", flush=True)
