@@ -482,9 +482,9 @@ class RoombaDockEnv(gym.Env[np.ndarray, np.ndarray]):
         self._check_open()
         if self._scene.layout is None:
             raise RuntimeError("call reset() before step()")
-        values = np.asarray(action, dtype=np.float64).reshape(-1)
+        values = np.asarray(action, dtype=np.float64)
         if values.shape != (2,):
-            raise ValueError(f"action must be (speed, turn), shape (2,), got shape {np.shape(action)}")
+            raise ValueError(f"action must be (speed, turn), shape (2,), got shape {values.shape}")
         if np.isnan(values).any():
             raise ValueError(f"action contains NaN: {values.tolist()}")
         a0, a1 = (float(v) for v in np.clip(values, -1.0, 1.0))

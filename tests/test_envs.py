@@ -398,7 +398,8 @@ def test_close_idempotent() -> None:
 def test_bad_actions_are_refused_and_large_ones_clipped() -> None:
     env = RoombaDockEnv(obs_mode="state")
     env.reset(seed=0)
-    for action, message in (([np.nan, 0.0], "NaN"), ([0.0, 0.0, 0.0], r"shape \(2,\)"), ([0.0], r"shape \(2,\)")):
+    wrong_shapes = ([0.0, 0.0, 0.0], [0.0], [[0.0, 0.0]], [[0.0], [0.0]])  # (1, 2) and (2, 1) are not reshaped
+    for action, message in [([np.nan, 0.0], "NaN"), *((a, r"shape \(2,\)") for a in wrong_shapes)]:
         with pytest.raises(ValueError, match=message):
             env.step(np.array(action))
     twin = RoombaDockEnv(obs_mode="state")
