@@ -1,5 +1,6 @@
 """The dock probe benchmark: the ridge probe on known features, and recording from both kinds of agent."""
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from stable_baselines3.common.env_util import make_vec_env
@@ -58,6 +59,12 @@ def test_record_from_either_agent(policy: type) -> None:
     np.testing.assert_allclose(targets[:, 0] ** 2 + targets[:, 1] ** 2, 1.0, rtol=1e-6)
     assert set(targets[:, 3]) <= {0.0, 1.0} and targets[:, 2].min() >= 0.0
     env.close()
+    # the first episode is the held-out probe room, not the room a seed-0 run trains in first
+    probe_room = gym.make("RoombaDock-v0", image_size=36)
+    start = probe_room.reset(seed=dock_probe.PROBE_ENV_SEED)[1]["distance_to_dock"]
+    assert targets[0, 2] == pytest.approx(start)
+    assert start != pytest.approx(probe_room.reset(seed=0)[1]["distance_to_dock"])
+    probe_room.close()
 
 
 @pytest.mark.parametrize("argv", [["--episodes", "1"], ["--params", "learning_starts:5"], ["--tag", "a b"]])

@@ -43,13 +43,25 @@ from sb3_aerr.bench.curves import (
 )
 from sb3_aerr.sac.policies import AERRPolicy
 
+# Env seed of the probe's first room. Held out: the curves' training envs are seeded with the run's seed
+# and their evaluation envs with 10_000 + seed, so these rooms are none that a run trained or was scored on.
+PROBE_ENV_SEED = 20_000
+
 
 def record(
-    model: BaseAlgorithm, env: VecEnv, n_episodes: int, random_share: float = 0.4, seed: int = 0
+    model: BaseAlgorithm,
+    env: VecEnv,
+    n_episodes: int,
+    random_share: float = 0.4,
+    seed: int = 0,
+    env_seed: int = PROBE_ENV_SEED,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     Play ``n_episodes`` with the scripted controller (a ``random_share`` of its actions replaced by
     uniform ones) and record the representation at every step.
+
+    :param seed: seed of the random actions
+    :param env_seed: env seed of the first episode (the env draws the later rooms from it)
 
     :return: representations ``[N, F]``, targets ``[N, 4]`` (cos and sin of the dock bearing,
         distance, in view) and the episode index of each step ``[N]``
@@ -63,7 +75,7 @@ def record(
     features: list[np.ndarray] = []
     targets: list[tuple[float, float, float, float]] = []
     episodes: list[int] = []
-    env.seed(seed)
+    env.seed(env_seed)
     obs = env.reset()
     assert isinstance(obs, np.ndarray), "the docking envs have Box observations"
     for episode in range(n_episodes):
@@ -141,6 +153,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--scale", choices=["cpu", "paper"], default="cpu")
     parser.add_argument("--env", default="RoombaDock-v0")
     parser.add_argument("--device", default="cpu")
+    parser.add_argument(
+        "--env-seed", type=int, default=PROBE_ENV_SEED, help="env seed of the first probe episode (held out by default)"
+    )
     add_variant_arguments(parser)
     args = parser.parse_args(argv)
     check_variant_arguments(parser, args)
@@ -159,7 +174,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                 print(f"{method:15s} {seed:4d}  no checkpoint under {args.out}")
                 continue
             model, env = load_for_evaluation(method, seed, args.out, args.scale, args.env, args.device, args.params)
-            scores: dict[str, Any] = probe(*record(model, env, args.episodes))
+            scores: dict[str, Any] = probe(*record(model, env, args.episodes, env_seed=args.env_seed))
             env.close()
             print(
                 f"{method:15s} {seed:4d} {model.num_timesteps:7d} | {scores['bearing_err_in_view']:6.1f} / "
