@@ -24,7 +24,7 @@ import glob
 import os
 import time
 
-from sb3_aerr import play, train
+from sb3_aerr import play, train, zoo
 from sb3_aerr.common.cli import require_at_least
 from sb3_aerr.memory import __main__ as memory_cli
 
@@ -82,15 +82,21 @@ def main(argv: list[str] | None = None) -> None:
     if args.seed < 0 or args.agent_seed < 0:
         parser.error(f"--seed and --agent-seed must be >= 0, got {args.seed} and {args.agent_seed}")
     if not os.path.isfile(args.config):
-        raise SystemExit(f"config file not found: {args.config} (run from the repository root or pass --config)")
+        parser.error(
+            f"--config {args.config}: no such file (the default is the repository's zoo_configs/, which an install "
+            "from a checkout with `pip install -e .` keeps; pass --config FILE otherwise)"
+        )
     start = time.perf_counter()
     logs, tensorboard = os.path.join(args.out, "logs"), os.path.join(args.out, "tensorboard")
-    train.main(
-        ["--algo", "aerr_sac", "--env", "RoombaDock-v0", "-conf", args.config, "-n", str(args.steps),
-         "-f", logs, "-tb", tensorboard, "--seed", str(args.seed), "--eval-freq", str(max(args.steps // 2, 1)),
-         "--eval-episodes", "3", "--save-freq", str(max(args.steps // 2, 1)), "--save-replay-buffer",
-         "--num-threads", "1"]
-    )  # fmt: skip
+    try:
+        train.main(
+            ["--algo", "aerr_sac", "--env", "RoombaDock-v0", "-conf", args.config, "-n", str(args.steps),
+             "-f", logs, "-tb", tensorboard, "--seed", str(args.seed), "--eval-freq", str(max(args.steps // 2, 1)),
+             "--eval-episodes", "3", "--save-freq", str(max(args.steps // 2, 1)), "--save-replay-buffer",
+             "--num-threads", "1"]
+        )  # fmt: skip
+    except zoo.ConfigError as error:  # a bad --config: one line naming the key, as the train command
+        parser.error(str(error))
     runs = sorted(glob.glob(os.path.join(logs, "aerr_sac", "RoombaDock-v0_*")), key=os.path.getmtime)
     if not runs:
         raise SystemExit(f"training wrote no run under {logs}")

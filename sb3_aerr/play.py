@@ -36,6 +36,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv, VecFrameStack, VecTransposeImage
 
 from sb3_aerr.common.cli import UsageError, load_sac, require_at_least
+from sb3_aerr.common.evaluation import evaluate_episodes
 
 ENV_ID = "RoombaDock-v0"
 
@@ -73,7 +74,7 @@ class RenderRecorder(gym.Wrapper):
 
 @dataclass
 class PlayResult:
-    """What :func:`play` measured: one record per room (see ``bench.curves.evaluate_episodes``) and the videos."""
+    """What :func:`play` measured: a record per room (:func:`~sb3_aerr.common.evaluation.evaluate_episodes`), videos."""
 
     episodes: list[dict[str, Any]]
     frames: list[list[np.ndarray]]  # the recorded episodes' rgb_array frames
@@ -164,8 +165,6 @@ def play(
     :param render_size: side of each half of the rendered view (pixels)
     :param deterministic: act by the policy's mode (the default, as every evaluation here), or sample
     """
-    from sb3_aerr.bench.curves import evaluate_episodes
-
     if rooms < 1 or video_rooms < 0:
         raise UsageError(f"rooms must be >= 1 and video rooms >= 0, got {rooms} and {video_rooms}")
     image_size, n_stack = camera_of(model)

@@ -37,6 +37,7 @@ import types
 import typing
 import warnings
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import optuna
@@ -45,6 +46,7 @@ import rl_zoo3.hyperparams_opt
 import rl_zoo3.train
 import rl_zoo3.utils
 import stable_baselines3
+import yaml
 from rl_zoo3.exp_manager import ExperimentManager
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import EvalCallback
@@ -334,8 +336,13 @@ def validate_hyperparameters(
             _check_value(where, key, value, params[key])
     for key in ("n_timesteps", "n_envs", "frame_stack"):
         value = hyperparams.get(key)
-        if value is not None and (isinstance(value, bool) or not isinstance(value, int | float)):
-            raise ConfigError(f"{where}: '{key}' must be a number, got {value!r}")
+        if value is None:
+            continue
+        # n_timesteps may be a float, as in rl-zoo's configs (!!float 1e6); the others are counts
+        whole = isinstance(value, int) or (key == "n_timesteps" and isinstance(value, float) and value.is_integer())
+        if isinstance(value, bool) or not whole or value < 1:
+            kind = "a whole number" if key == "n_timesteps" else "an int"
+            raise ConfigError(f"{where}: '{key}' must be {kind} >= 1, got {value!r}")
 
     policy_class = _resolve_policy(algo_class, hyperparams["policy"], where)
     policy_kwargs = hyperparams.get("policy_kwargs") or {}
@@ -401,7 +408,28 @@ class ZooExperimentManager(ExperimentManager):
     def _where(self) -> str:
         return f"{self.config} [{self.env_name.gym_id}]"
 
+    def _check_config_file(self) -> None:
+        """Name a missing, unreadable or misshapen YAML config (rl_zoo3 fails with a traceback)."""
+        if not self.config.endswith((".yml", ".yaml")):
+            return  # a Python file or module: rl_zoo3's own loading
+        path = Path(self.config)
+        if not path.is_file():
+            hint = " (sb3_aerr's algorithms have no rl_zoo3 default: pass -conf, e.g. zoo_configs/aerr_sac.yml)"
+            raise ConfigError(f"config file {self.config!r} not found" + ("" if self.algo == "sac" else hint))
+        try:
+            content = yaml.safe_load(path.read_text())
+        except (OSError, yaml.YAMLError) as error:
+            raise ConfigError(f"config file {self.config!r} cannot be read: {error}") from error
+        if not isinstance(content, dict):
+            raise ConfigError(
+                f"config file {self.config!r} must map env ids to hyperparameters, got {type(content).__name__}"
+            )
+        entry = content.get(self.env_name.gym_id, content.get("default"))
+        if entry is not None and not isinstance(entry, dict):
+            raise ConfigError(f"{self._where()}: the entry must be a mapping of hyperparameters, got {entry!r}")
+
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        self._check_config_file()
         # rl_zoo3 would shallow-update the config with a loaded trial (replacing policy_kwargs),
         # so load it here instead, merged. (rl_zoo3 also skips --trial-id 0.)
         trial_id, self.trial_id = self.trial_id, None
@@ -435,6 +463,8 @@ class ZooExperimentManager(ExperimentManager):
                 raise ConfigError(
                     f"{self._where()}: replay_buffer_class {buffer_class!r} not found: {error}"
                 ) from error
+        if self.n_timesteps > 0:
+            hyperparams.setdefault("n_timesteps", self.n_timesteps)  # -n without the key: rl_zoo3 deletes it
         result = super()._preprocess_hyperparams(hyperparams)
         # rl_zoo3 2.9.2 gives a config's `env_kwargs` to the training env only (the eval env gets
         # them only when --env-kwargs is also passed): evaluate on the same env unless

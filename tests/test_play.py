@@ -1,5 +1,9 @@
 """``python -m sb3_aerr.play``: a RoombaDock agent played in held-out rooms, its video, and its one-line errors."""
 
+import subprocess
+import sys
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -11,6 +15,8 @@ from sb3_aerr.play import RenderRecorder, UsageError, camera_of, load_agent, mai
 from sb3_aerr.sac.baseline import SharedCnnSACPolicy
 from tests.test_baseline import TINY as TINY_CNN
 from tests.test_cli_errors import TINY, cli_error
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 class CountdownEnv(gym.Env):
@@ -151,6 +157,28 @@ def test_demo_shows_the_agent_it_is_given(aerr_agent, tmp_path, capsys):
     for name in ("docking.gif", "docking.png", "memory/metrics.json", "memory/recall_0.png"):
         assert (tmp_path / "agent" / name).is_file(), name
     assert "shipped agent" in capsys.readouterr().out
+
+
+def test_play_runs_without_the_zoo_extra(aerr_agent):
+    # rl_zoo3 and optuna come with the `zoo` extra only: playing an agent must not need them
+    code = (
+        "import sys\n"
+        "sys.modules['rl_zoo3'] = sys.modules['optuna'] = None  # import fails, as when not installed\n"
+        "from sb3_aerr.play import load_agent, play\n"
+        f"result = play(load_agent({aerr_agent!r}), rooms=1, seed=0)\n"
+        "assert len(result.episodes) == 1\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT, timeout=300)
+
+
+def test_demo_names_a_missing_config_before_training(tmp_path, capsys):
+    from sb3_aerr.demo import main as demo_main
+
+    missing = str(tmp_path / "nope.yml")
+    assert "--config " + missing + ": no such file" in cli_error(
+        capsys, demo_main, ["--out", str(tmp_path / "out"), "--agent", "", "--config", missing]
+    )
+    assert not (tmp_path / "out").exists()
 
 
 def test_demo_refuses_a_missing_agent_before_training(tmp_path, capsys):

@@ -3,6 +3,7 @@
 import argparse
 import csv
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -277,6 +278,56 @@ def test_bad_config_key_or_value_names_it(tmp_path: Path, changes: dict[str, Any
         manager.setup_experiment()
     assert message in str(error.value)
     assert "bad.yml [RoombaDock-v0]" in str(error.value)
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"n_envs": 2.0}, "'n_envs' must be an int >= 1, got 2.0"),
+        ({"n_envs": 0}, "'n_envs' must be an int >= 1, got 0"),
+        ({"frame_stack": 0}, "'frame_stack' must be an int >= 1, got 0"),
+        ({"n_timesteps": 0}, "'n_timesteps' must be a whole number >= 1, got 0"),
+        ({"n_timesteps": 1.5e3 + 0.5}, "'n_timesteps' must be a whole number >= 1, got 1500.5"),
+    ],
+)
+def test_bad_counts_are_named(tmp_path: Path, changes: dict[str, Any], message: str) -> None:
+    manager = _manager(_bad_config(tmp_path, **changes), "aerr_sac", "RoombaDock-v0", tmp_path, n_timesteps=0)
+    with pytest.raises(zoo.ConfigError, match=re.escape(message)):
+        manager.setup_experiment()
+
+
+def test_float_n_timesteps_as_in_rl_zoo_configs_is_accepted(tmp_path: Path) -> None:
+    hyperparams = yaml.safe_load((CONFIGS / "aerr_sac_cpu.yml").read_text())["RoombaDock-v0"]
+    zoo.validate_hyperparameters("aerr_sac", {**hyperparams, "n_timesteps": 1e5}, "here")
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (None, "not found (sb3_aerr's algorithms have no rl_zoo3 default: pass -conf"),
+        ("", "must map env ids to hyperparameters, got NoneType"),
+        ("RoombaDock-v0: [1, 2]", "the entry must be a mapping of hyperparameters, got [1, 2]"),
+        ("RoombaDock-v0: {policy: [", "cannot be read"),
+    ],
+)
+def test_missing_or_misshapen_config_file_is_named(tmp_path: Path, content: str | None, message: str) -> None:
+    path = tmp_path / "conf.yml"
+    if content is not None:
+        path.write_text(content)
+    with pytest.raises(zoo.ConfigError, match=re.escape(message)):
+        _manager(path, "aerr_sac", "RoombaDock-v0", tmp_path).setup_experiment()
+
+
+def test_n_from_the_command_line_stands_in_for_a_missing_n_timesteps(tmp_path: Path) -> None:
+    entry = yaml.safe_load((CONFIGS / "aerr_sac_cpu.yml").read_text())["RoombaDock-v0"]
+    del entry["n_timesteps"]
+    path = tmp_path / "no_n.yml"
+    path.write_text(yaml.safe_dump({"RoombaDock-v0": entry}))
+    manager = _manager(path, "aerr_sac", "RoombaDock-v0", tmp_path, n_timesteps=123)
+    model, _ = manager.setup_experiment()  # rl_zoo3 alone deletes the missing key: KeyError
+    assert manager.n_timesteps == 123
+    assert model.env is not None
+    model.env.close()
 
 
 def test_bad_params_override_names_it(tmp_path: Path) -> None:

@@ -1,8 +1,11 @@
 # AERR-SAC, CPU scale: what learns at all on a 2-core machine without a GPU.
 #   python -m sb3_aerr.train --algo aerr_sac --env RoombaDock-v0 -conf zoo_configs/aerr_sac_cpu.yml
 # Same task as the paper-scale zoo_configs/aerr_sac.yml, cheaper everywhere. The baselines at
-# this scale (zoo_configs/sac_cpu.yml, zoo_configs/sac_shared_cpu.yml) share every SAC number,
-# the image size and the head sizes, so that curves compare at equal steps and equal data.
+# this scale (zoo_configs/sac_cpu.yml, sac_shared_cpu.yml, sac_drq_cpu.yml) share the image size, the
+# head sizes, the batch, buffer, learning rate, gamma, tau and updates per env step, so that curves
+# compare at equal steps and equal data. They differ from this file in two settings measured for AERR
+# (see below): they collect with one env and train_freq 2 (the same updates per env step as n_envs 2,
+# train_freq 1 here) and use one-step TD targets (n_steps 3 here).
 # [measured] one environment step plus one update, 1 thread, this machine (2 shared cores):
 #   48 px, batch 64:  AERR 71 ms, shared-CNN SAC 56 ms, frame-stack SAC 106 ms (paper-ish nets);
 #   36 px, batch 32:  AERR 40 ms, shared-CNN SAC 31 ms, frame-stack SAC 45 ms (the nets below).

@@ -1,5 +1,7 @@
-# The shared-CNN SAC baseline (sb3_aerr/sac/baseline.py), CPU scale. Every number as in
-# zoo_configs/aerr_sac_cpu.yml (see its [measured] costs), so curves compare at equal steps.
+# The shared-CNN SAC baseline (sb3_aerr/sac/baseline.py), CPU scale. The SAC numbers, image and
+# head sizes of zoo_configs/aerr_sac_cpu.yml (see its [measured] costs), so curves compare at equal
+# steps, except two settings that file measured for AERR: one env with train_freq 2 here (the same
+# updates per env step as its 2 envs with train_freq 1) and one-step TD targets (its n_steps 3).
 #   python -m sb3_aerr.train --algo sac_shared --env RoombaDock-v0 -conf zoo_configs/sac_shared_cpu.yml
 RoombaDock-v0:
   env_kwargs:
