@@ -152,6 +152,20 @@ def test_a_buffer_loaded_into_a_running_model_starts_new_episodes(tmp_path):
     np.testing.assert_array_equal(model._rollout_memory.episode_steps, [5])
 
 
+def test_a_loaded_model_restarts_the_episodes_it_has_no_memory_of(tmp_path):
+    """After SAC.load with force_reset=False, the env is mid-episode but the model has no acting memory of it:
+    the env restarts at learn(), instead of the next step being stored as a first step with an empty context."""
+    model = tiny_model(BitMemoryEnv(episode_length=50), learning_starts=1000)
+    model.learn(30)
+    model.save(tmp_path / "model")
+    env = model.get_env()
+    loaded = SAC.load(tmp_path / "model", env=env, force_reset=False, device="cpu")
+    loaded.learn(5, reset_num_timesteps=False)
+    assert env.get_attr("t") == [5]  # a fresh episode: without the restart it would be at step 35
+    np.testing.assert_array_equal(loaded._rollout_memory.episode_steps, [5])
+    assert loaded.replay_buffer.episode_steps[0, 0] == 0 and loaded.replay_buffer.episode_steps[4, 0] == 4
+
+
 class StopAfter(BaseCallback):
     """Stops training once ``n`` env steps have been taken (before the last one is stored)."""
 
@@ -236,6 +250,11 @@ def test_predict_resets_memory_at_episode_start():
         (dict(lag_net_arch="64"), "lag_net_arch"),
         (dict(lag_net_arch=[0]), "lag_net_arch"),
         (dict(lag_net_arch=[32.5]), "lag_net_arch"),
+        (dict(critic_trains_encoder="False"), "critic_trains_encoder must be True or False"),
+        (dict(forward_uses_action=1), "forward_uses_action must be True or False"),
+        (dict(aerr_learning_rate=True), "aerr_learning_rate"),
+        (dict(latent_bound=True), "latent_bound"),
+        (dict(likelihood="unit", reward_variance_floor=0.1), "likelihood='unit' has none"),
     ],
 )
 def test_bad_policy_kwargs(policy_kwargs, match):

@@ -374,6 +374,35 @@ def test_refresh_settings_train_save_and_check_their_values(tmp_path, name):
             tiny_image_model(**{name: bad})
 
 
+@pytest.mark.parametrize("name", ["refresh_run", "refresh_sweep_every"])
+def test_refresh_passes_need_the_buffer_to_take_their_latents(name):
+    with pytest.raises(ValueError, match=f"{name}=2 re-encodes stored steps"):
+        SAC(
+            AERRPolicy,
+            CountingImageEnv(12),
+            policy_kwargs={**TINY_IMAGE, name: 2},
+            replay_buffer_kwargs=dict(refresh_latents=False),
+            device="cpu",
+        )
+
+
+def test_refresh_passes_encode_in_eval_mode_and_keep_the_training_mode():
+    # a sweep re-encodes what acting would: no shift, float32 convs (a custom trunk's running stats untouched)
+    model = tiny_image_model(refresh_sweep_every=2, image_shift=2)
+    model.learn(40)
+    modes: list[bool] = []
+    encode = model._encode_stored
+
+    def spy(rows, envs):
+        modes.append(model.policy.aerr.training)
+        return encode(rows, envs)
+
+    model._encode_stored = spy  # type: ignore[method-assign]
+    model.policy.set_training_mode(True)
+    model._sweep_latents()
+    assert modes and not any(modes) and model.policy.aerr.training
+
+
 def test_vector_models_read_the_recall_by_default_and_older_files_keep_mu_t(tmp_path):
     from sb3_aerr.sac.sac import AERR_SAVE_FORMAT
     from tests.test_predictive_targets import as_older_format

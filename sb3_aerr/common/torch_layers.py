@@ -257,7 +257,7 @@ class AERRCnnExtractor(BaseFeaturesExtractor):
         if height < 1 or width < 1:
             raise ValueError(
                 f"image {observation_space.shape} is too small for AERRCnnExtractor's layers {spec} "
-                "(the default PATCH_LAYERS need at least 16 px a side)"
+                "(use larger images, or conv_layers that downsample less)"
             )
         self.cnn = nn.Sequential(*layers, nn.Flatten())
         self.linear = nn.Sequential(nn.Linear(in_channels * height * width, features_dim), nn.ReLU())
@@ -585,7 +585,9 @@ class AERRModel(nn.Module):
         if conv_dtype not in CONV_DTYPES:
             raise ValueError(f"conv_dtype must be one of {CONV_DTYPES}, got {conv_dtype!r}")
         self.conv_dtype = conv_dtype
-        if latent_bound is not None and not (latent_bound > 0 and math.isfinite(latent_bound)):
+        if latent_bound is not None and (
+            isinstance(latent_bound, bool) or not (latent_bound > 0 and math.isfinite(latent_bound))
+        ):
             raise ValueError(f"latent_bound must be a positive number or None, got {latent_bound!r}")
         self.latent_bound = latent_bound
         self.observation_space = observation_space

@@ -467,8 +467,9 @@ class AERRPolicy(SACPolicy):
         saturated at ``+-b``, with or without the critic's gradient (docs/results/curves_cpu)
     :param conv_dtype: Precision of the image trunk and image decoder in updates: ``"float32"`` (default),
         ``"bfloat16"`` (autocast; losses, latents and SAC stay float32) or ``"auto"`` (bfloat16 where the
-        device runs it natively: CUDA with bf16, or a CPU with AMX or AVX512-BF16; else float32). Acting
-        and the memory tools (eval mode) run in float32. No effect on vector observations. Experimental:
+        device runs it natively: CUDA with bf16, or a CPU with AMX or AVX512-BF16; else float32). Acting,
+        the memory tools and the refresh passes (eval mode) run in float32; the ``mu_t`` an update writes
+        back is the update's own. No effect on vector observations. Experimental:
         at 84 px bfloat16 made an update about 20% cheaper, but four bfloat16 fits recalled held-out
         frames at 8-14 dB against 15.5-16.4 dB for two float32 fits (docs/bench.md)
     :param latent_norm: What the actor and critic read of ``mu_t``: ``"none"`` (the latent, the paper),
@@ -557,8 +558,10 @@ class AERRPolicy(SACPolicy):
     :param image_shift: DrQ's augmentation inside AERR: in updates the trunk reads ``O_t`` and
         ``O_{t+1}`` each randomly shifted by up to ``image_shift`` pixels per axis (replicate padding and
         a random crop, :func:`~sb3_aerr.common.augment.random_shift`), while the decoder reconstructs the
-        unshifted frames; acting and the memory tools read the frame as it is. 0: no shift. Image
-        observations only. Not in the paper
+        unshifted frames; acting, the memory tools and the refresh passes (``refresh_run``,
+        ``refresh_sweep_every``) read the frame as it is. The ``mu_t`` an update writes back to the buffer
+        is the update's own, so it is encoded from the shifted frame. 0: no shift. Image observations
+        only. Not in the paper
     :param refresh_sweep_every: Every ``refresh_sweep_every`` updates, re-encode every stored step of
         the replay buffer with the current encoder, in order of episode step (each step's context from
         the latents just written before it; no gradient, still no BPTT), and write the ``mu`` back, so
@@ -676,10 +679,17 @@ class AERRPolicy(SACPolicy):
         if likelihood not in LIKELIHOODS:
             raise ValueError(f"likelihood must be one of {LIKELIHOODS}, got {likelihood!r}")
         self.likelihood = likelihood
-        if aerr_learning_rate is not None and not (aerr_learning_rate > 0 and math.isfinite(aerr_learning_rate)):
+        if aerr_learning_rate is not None and (
+            isinstance(aerr_learning_rate, bool) or not (aerr_learning_rate > 0 and math.isfinite(aerr_learning_rate))
+        ):
             raise ValueError(f"aerr_learning_rate must be a positive number or None, got {aerr_learning_rate!r}")
-        if not isinstance(linear_skip, bool):
-            raise ValueError(f"linear_skip must be True or False, got {linear_skip!r}")
+        for name, flag in (
+            ("linear_skip", linear_skip),
+            ("critic_trains_encoder", critic_trains_encoder),
+            ("forward_uses_action", forward_uses_action),
+        ):
+            if not isinstance(flag, bool):  # a string "False" from a config would read as true
+                raise ValueError(f"{name} must be True or False, got {flag!r}")
         sac_input = defaults["sac_input"] if sac_input is None else sac_input
         if sac_input not in SAC_INPUTS:
             raise ValueError(f"sac_input must be one of {SAC_INPUTS} or None, got {sac_input!r}")
@@ -700,6 +710,11 @@ class AERRPolicy(SACPolicy):
         if not isinstance(reward_uses_obs, bool):
             raise ValueError(f"reward_uses_obs must be True or False, got {reward_uses_obs!r}")
         self.reward_variance_floor = check_unit_interval("reward_variance_floor", reward_variance_floor, high_open=True)
+        if self.reward_variance_floor > 0 and likelihood == "unit":
+            raise ValueError(
+                f"reward_variance_floor={reward_variance_floor!r} floors a calibrated variance; "
+                "likelihood='unit' has none (use likelihood='calibrated')"
+            )
         self.reward_warmup_steps = check_count(
             "reward_warmup_steps",
             defaults["reward_warmup_steps"] if reward_warmup_steps is None else reward_warmup_steps,
@@ -833,7 +848,8 @@ class AERRPolicy(SACPolicy):
         return min(1.0, max(0, num_timesteps) / self.reward_warmup_steps)
 
     def set_training_mode(self, mode: bool) -> None:
-        if all(module.training == mode for module in (self, self.actor, self.critic, self.aerr)):
+        targets_in_eval = self.target_encoder is None or not self.target_encoder.training
+        if targets_in_eval and all(module.training == mode for module in (self, self.actor, self.critic, self.aerr)):
             return  # predict() calls this every step; walking every submodule cost 0.9 ms of a 2.2 ms step
         super().set_training_mode(mode)
         self.aerr.train(mode)

@@ -1,8 +1,10 @@
 """SAC with an AERR memory: the agent acts on, and learns from, a latent that needs no BPTT."""
 
+import contextlib
 import inspect
 import warnings
 from collections import defaultdict
+from collections.abc import Iterator
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -16,6 +18,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, RolloutReturn, TrainFreq, TrainFrequencyUnit
 from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.common.vec_env import VecEnv
+from torch import nn
 
 from sb3_aerr.common.buffers import AERRReplayBuffer
 from sb3_aerr.common.checks import check_count
@@ -48,6 +51,17 @@ def _init_default(cls: type, name: str) -> Any:
         if name in parameters:
             return parameters[name].default
     raise KeyError(f"{cls.__name__}.__init__ has no parameter {name!r}")
+
+
+@contextlib.contextmanager
+def eval_mode(module: nn.Module) -> Iterator[None]:
+    """Hold ``module`` in eval mode within the block, then give it back the mode it had."""
+    was_training = module.training
+    module.train(False)
+    try:
+        yield
+    finally:
+        module.train(was_training)
 
 
 def _takes_default(key: str, value: Any) -> bool:
@@ -235,6 +249,13 @@ class SAC(SB3SAC):
                     raise ValueError(
                         f"replay_buffer_kwargs[{key!r}]={given_value!r} differs from the policy's {value!r}"
                     )
+            if not self.replay_buffer_kwargs.get("refresh_latents", True):
+                for key in ("refresh_run", "refresh_sweep_every"):
+                    if kwargs.get(key):
+                        raise ValueError(
+                            f"policy_kwargs {key}={kwargs[key]!r} re-encodes stored steps to write their latents "
+                            "back, which replay_buffer_kwargs refresh_latents=False turns off: set one of them"
+                        )
             # n-step returns (SB3's n_steps): the buffer computes (and checks) them, with the algorithm's gamma.
             for key, value in (("n_steps", self.n_steps), ("gamma", self.gamma)):
                 given_value = self.replay_buffer_kwargs.get(key, value)
@@ -270,6 +291,10 @@ class SAC(SB3SAC):
             # lost step's episode (or, if it ended, the next one) to the stored one.
             self._last_obs = None
             self.replay_buffer.discard_staged_step()
+        if self.uses_aerr and self._rollout_memory is None:
+            # No acting memory (a loaded model): the envs' current episodes have no history here. They restart,
+            # even after set_env(env, force_reset=False), instead of going on as if a step mid-episode were a first.
+            self._last_obs = None
         envs_reset = reset_num_timesteps or self._last_obs is None
         result = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
         if self.uses_aerr and (envs_reset or self._rollout_memory is None):
@@ -613,11 +638,12 @@ class SAC(SB3SAC):
         ``mu`` back, so that the sampled steps' contexts hold latents of the current encoder (the
         policy's ``refresh_run``). Gradient-free: each step reads the latents just written as replay data.
         """
-        for back in range(length, 0, -1):
-            run_rows, run_envs = self.replay_buffer.preceding_steps(rows, env_indices, back)
-            if run_rows.size == 0:
-                continue
-            self.replay_buffer.write_latents(run_rows, run_envs, self._encode_stored(run_rows, run_envs))
+        with eval_mode(self.policy.aerr):
+            for back in range(length, 0, -1):
+                run_rows, run_envs = self.replay_buffer.preceding_steps(rows, env_indices, back)
+                if run_rows.size == 0:
+                    continue
+                self.replay_buffer.write_latents(run_rows, run_envs, self._encode_stored(run_rows, run_envs))
 
     def _sweep_latents(self, chunk_size: int = 1024) -> None:
         """
@@ -629,14 +655,17 @@ class SAC(SB3SAC):
         """
         buffer = self.replay_buffer
         rows, envs, groups = buffer.steps_by_episode_step()  # [N], [N], one group per episode step
-        for group in groups:
-            for start in range(0, len(group), chunk_size):
-                chunk = group[start : start + chunk_size]
-                buffer.write_latents(rows[chunk], envs[chunk], self._encode_stored(rows[chunk], envs[chunk]))
+        with eval_mode(self.policy.aerr):
+            for group in groups:
+                for start in range(0, len(group), chunk_size):
+                    chunk = group[start : start + chunk_size]
+                    buffer.write_latents(rows[chunk], envs[chunk], self._encode_stored(rows[chunk], envs[chunk]))
 
     def _encode_stored(self, rows: np.ndarray, envs: np.ndarray) -> np.ndarray:
         """
-        ``mu`` of stored steps with the current encoder, their contexts read from the buffer now. Gradient-free.
+        ``mu`` of stored steps with the current encoder, their contexts read from the buffer now. Gradient-free;
+        the callers hold the encoder in eval mode (float32 convs, a custom trunk's running statistics left alone),
+        as acting encodes.
 
         :param rows: buffer rows, [N]
         :param envs: env columns, [N]
