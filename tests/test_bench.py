@@ -2,10 +2,9 @@
 
 import re
 
-import pytest
-
 from sb3_aerr.bench import __main__ as dispatcher
 from sb3_aerr.bench import learn, update
+from tests.test_cli_errors import cli_error
 
 
 def test_learn_vector_suite_prints_rates_and_a_ratio(capsys):
@@ -17,9 +16,8 @@ def test_learn_vector_suite_prints_rates_and_a_ratio(capsys):
     assert ratio is not None and float(ratio.group(1)) > 0
 
 
-def test_learn_refuses_bad_arguments():
-    with pytest.raises(SystemExit):
-        learn.main(["--chunk", "0"])
+def test_learn_refuses_bad_arguments(capsys):
+    assert "--chunk and --rounds must be at least 1" in cli_error(capsys, learn.main, ["--chunk", "0"])
 
 
 def test_update_vector_section_prints_a_ratio(capsys):

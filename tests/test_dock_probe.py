@@ -10,6 +10,7 @@ import envs  # noqa: F401  (registers RoombaDock-v0)
 from sb3_aerr import SAC, AERRPolicy
 from sb3_aerr.bench import dock_probe
 from sb3_aerr.sac.baseline import SharedCnnSACPolicy
+from tests.test_cli_errors import cli_error
 
 TINY = dict(
     latent_dim=8,
@@ -67,7 +68,13 @@ def test_record_from_either_agent(policy: type) -> None:
     probe_room.close()
 
 
-@pytest.mark.parametrize("argv", [["--episodes", "1"], ["--params", "learning_starts:5"], ["--tag", "a b"]])
-def test_bad_arguments(argv: list[str]) -> None:
-    with pytest.raises(SystemExit):
-        dock_probe.main(argv)
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--episodes", "1"], "--episodes must be at least 2"),
+        (["--params", "learning_starts:5"], "--params makes a variant: name it with --tag"),
+        (["--tag", "a b"], "--tag must be letters, digits"),
+    ],
+)
+def test_bad_arguments(capsys: pytest.CaptureFixture[str], argv: list[str], message: str) -> None:
+    assert message in cli_error(capsys, dock_probe.main, argv)

@@ -110,6 +110,7 @@ def test_balanced_training_logs_both_terms_and_saves_the_setting(tmp_path):
     model.learn(60)
     logged = model.logger.name_to_value
     assert np.isfinite(logged["aerr/recon_obs"]) and np.isfinite(logged["aerr/recon_obs_plain"])
+    assert logged["aerr/recon_obs"] != logged["aerr/recon_obs_plain"]  # the balance acted on the trained term
     model.save(tmp_path / "balanced")
     assert SAC.load(tmp_path / "balanced", device="cpu").policy.obs_balance == 0.5
 

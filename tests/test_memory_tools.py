@@ -329,6 +329,16 @@ def test_buffer_episodes_walk_the_rows_in_order():
     np.testing.assert_array_equal(stored[1].latents, buffer.latents[4 * EPISODE : 5 * EPISODE, 0])
     # Recomputed latents follow the agent's memory along the stored episode (the buffer's came from acting).
     np.testing.assert_allclose(records[4].latents, stored[1].latents, rtol=1e-4, atol=1e-5)
+    # With another encoder than the one that acted, they are the new encoder's, not the stored ones.
+    from sb3_aerr.memory import encode_episode
+
+    with th.no_grad():
+        for p in model.policy.aerr.posterior.parameters():
+            p.add_(0.1)
+    moved = buffer_episodes(model, max_episodes=2)[1]
+    assert not np.allclose(moved.latents, stored[1].latents, atol=1e-3)
+    again = encode_episode(model, np.moveaxis(moved.observations, 1, -1), moved.actions)
+    np.testing.assert_allclose(moved.latents, again.latents, rtol=1e-4, atol=1e-5)
 
 
 def test_imagine_with_a_policy_on_the_imagined_frames(tiny, episodes):

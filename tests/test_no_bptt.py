@@ -78,23 +78,32 @@ def test_context_with_a_graph_is_refused():
         model.policy.aerr(data.observations, data.prev_actions, data.firsts, context, data.context_mask)
 
 
+def graph_leaves(output: th.Tensor) -> set[int]:
+    """The ids of the leaf tensors that ``output``'s autograd graph accumulates gradients into."""
+    leaves, stack = set(), [output.grad_fn]
+    while stack:
+        fn = stack.pop()
+        if fn is None:
+            continue
+        if hasattr(fn, "variable"):
+            leaves.add(id(fn.variable))
+        stack.extend(next_fn for next_fn, _ in fn.next_functions)
+    return leaves
+
+
+def assert_graph_reaches_parameters_only(output: th.Tensor, module: th.nn.Module) -> None:
+    """No BPTT: every leaf a backward pass from ``output`` would reach is a parameter of ``module``."""
+    leaves = graph_leaves(output)
+    assert leaves and leaves <= {id(p) for p in module.parameters()}
+
+
 def test_loss_gradient_does_not_reach_the_stored_latents():
     """Gradients of the loss land in the network parameters only; the buffer holds numpy data."""
     model = filled_model((1, 2, 4))
     data = model.replay_buffer.sample(16)
     out = model.policy.aerr(data.observations, data.prev_actions, data.firsts, data.context, data.context_mask)
-    grad_fn_inputs = set()
-    stack = [out.latents.grad_fn]
-    while stack:  # walk the autograd graph: no leaf in it is a replayed latent
-        fn = stack.pop()
-        if fn is None:
-            continue
-        if hasattr(fn, "variable"):
-            grad_fn_inputs.add(id(fn.variable))
-        stack.extend(next_fn for next_fn, _ in fn.next_functions)
-    params = {id(p) for p in model.policy.aerr.parameters()}
-    assert grad_fn_inputs and grad_fn_inputs <= params
-    assert id(data.context) not in grad_fn_inputs
+    assert_graph_reaches_parameters_only(out.latents, model.policy.aerr)
+    assert id(data.context) not in graph_leaves(out.latents)
 
 
 def test_acting_memory_never_carries_a_graph():

@@ -120,10 +120,8 @@ def test_play_cli_reports_bad_models_in_one_line(make, message, tmp_path, capsys
 
 
 def test_play_refuses_bad_counts(aerr_agent, capsys):
-    with pytest.raises(SystemExit):
-        main(["--model", aerr_agent, "--rooms", "0"])
-    with pytest.raises(SystemExit):
-        main(["--model", aerr_agent, "--video", "x.gif", "--video-rooms", "0"])
+    assert "--rooms must be >= 1, got 0" in cli_error(capsys, main, ["--model", aerr_agent, "--rooms", "0"])
+    assert "--video-rooms" in cli_error(capsys, main, ["--model", aerr_agent, "--video", "x.gif", "--video-rooms", "0"])
     with pytest.raises(UsageError):
         play(load_agent(aerr_agent), rooms=0, seed=0)
 
@@ -187,6 +185,7 @@ def test_demo_refuses_a_missing_agent_before_training(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         demo_main(["--out", str(tmp_path), "--agent", str(tmp_path / "missing.zip")])
     assert exit_info.value.code == 2 and "no such file" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        demo_main(["--out", str(tmp_path), "--agent", "", "--agent-rooms", "0"])
+    assert "--agent-rooms must be >= 1" in cli_error(
+        capsys, demo_main, ["--out", str(tmp_path), "--agent", "", "--agent-rooms", "0"]
+    )
     assert not any(tmp_path.iterdir())  # nothing was trained or written

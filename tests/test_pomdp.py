@@ -226,8 +226,8 @@ def test_command_line_helpers() -> None:
         "Pendulum-P-v0": 300,
         "LunarLanderContinuous-V-v0": 500,
     }
-    for bad in (["0"], ["x"], ["Nope-v0=5"]):
-        with pytest.raises(ValueError):
+    for bad, message in ((["0"], "a positive integer, got '0'"), (["x"], "got 'x'"), (["Nope-v0=5"], "unknown task")):
+        with pytest.raises(ValueError, match=message):
             bench.per_task(bad, tasks, defaults, "--steps")
     params = bench.parse_params(["learning_starts:50", "aerr_sac.policy_kwargs:dict(latent_dim=8)"])
     assert params == {"learning_starts": 50, "aerr_sac.policy_kwargs": {"latent_dim": 8}}
@@ -237,8 +237,12 @@ def test_command_line_helpers() -> None:
         bench.parse_params(["policy_kwargs:dict(activation_fn=nn.Tanh)"])["policy_kwargs"]["activation_fn"].__name__
         == "Tanh"
     )
-    for bad_item in ("nocolon", "x.y:1", "a:undefined_name"):
-        with pytest.raises(ValueError):
+    for bad_item, message in (
+        ("nocolon", "takes KEY:VALUE items"),
+        ("x.y:1", "unknown method 'x'"),
+        ("a:undefined_name", "cannot read the value of 'a:undefined_name'"),
+    ):
+        with pytest.raises(ValueError, match=message):
             bench.parse_params([bad_item])
     # Quoted twice on a shell line, a dict expression reads as a string: refused before any run starts.
     for bad_item in ('policy_kwargs:"dict(latent_dim=8)"', "aerr_sac.replay_buffer_kwargs:[1]"):

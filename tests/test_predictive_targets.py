@@ -14,6 +14,7 @@ from sb3_aerr.bench.tasks import CountingImageEnv
 from sb3_aerr.common.losses import aerr_loss, gaussian_nll
 from sb3_aerr.common.torch_layers import AERRModel
 from sb3_aerr.sac.sac import AERR_SAVE_FORMAT
+from tests.test_no_bptt import assert_graph_reaches_parameters_only
 
 OBS_SPACE = spaces.Box(-10, 10, (2,), np.float32)
 ACT_SPACE = spaces.Box(-1, 1, (1,), np.float32)
@@ -151,14 +152,14 @@ def test_the_prediction_trains_the_encoder_and_the_forward_prior_but_not_through
     model = small_model(predict_next=True)
     out = model(**data, actions=th.rand(8, 1))
     assert out.predicted_observations is not None
+    assert_graph_reaches_parameters_only(out.predicted_observations["obs"], model)  # replay data: no BPTT
     out.predicted_observations["obs"].sum().backward()
     assert model.posterior.net[0].weight.grad is not None and model.posterior.net[0].weight.grad.abs().sum() > 0
     assert model.forward_prior_net.net[0].weight.grad.abs().sum() > 0
-    assert not data["context"].requires_grad and data["context"].grad is None  # replay data: no BPTT
 
 
 def test_bad_settings_are_refused():
-    with pytest.raises(ValueError, match="forward"):
+    with pytest.raises(ValueError, match="needs 'forward' in priors and forward_uses_action=True"):
         small_model(predict_next=True, forward_uses_action=False)
     with pytest.raises(ValueError, match="reward_loss_weight"):
         SAC("AERRPolicy", gym.make("Pendulum-v1"), policy_kwargs=dict(reward_loss_weight=-1.0), device="cpu")
@@ -172,7 +173,7 @@ def test_bad_settings_are_refused():
     for floor in (-0.1, 1.0, float("nan"), True):
         with pytest.raises(ValueError, match="reward_variance_floor must be a number in"):
             SAC("AERRPolicy", gym.make("Pendulum-v1"), policy_kwargs=dict(reward_variance_floor=floor), device="cpu")
-    with pytest.raises(ValueError, match="forward"):
+    with pytest.raises(ValueError, match="needs 'forward' in priors"):
         SAC(
             "AERRPolicy",
             gym.make("Pendulum-v1"),

@@ -15,6 +15,20 @@ FILES = sorted(PRETRAINED.glob("*.zip"))
 STATED_MEMORY = {"aerr_memory_RoombaDock64-v0.zip": {"current": 26.6, "jump_min": 17.12, "step_min": 13.32}}
 
 
+# The files the README and its figures quote: each test below is parametrised over what the folder holds, so a
+# file renamed or dropped would skip its test rather than fail it; this list makes that a failure.
+SHIPPED = (
+    "aerr_memory_RoombaDock64-v0.zip",
+    "aerr_sac_LunarLanderContinuous-P-v0.zip",
+    "aerr_sac_Pendulum-P-v0.zip",
+    "aerr_sac_RoombaDock-v0.zip",
+)
+
+
+def test_every_quoted_file_is_shipped():
+    assert [path.name for path in FILES] == sorted(SHIPPED)
+
+
 def test_every_file_is_listed_and_small():
     readme = (PRETRAINED / "README.md").read_text()
     assert FILES, "pretrained/ ships no model"

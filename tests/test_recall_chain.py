@@ -7,6 +7,7 @@ import torch as th
 from sb3_aerr import SAC, AERRReplayBuffer
 from sb3_aerr.common.torch_layers import RECALL_CHAINS
 from sb3_aerr.memory.recall import recall
+from tests.test_no_bptt import assert_graph_reaches_parameters_only
 from tests.test_recall_targets import ACT_SPACE, IMAGE_SPACE, image_recall_model
 from tests.test_settings import tiny_image_model
 
@@ -83,10 +84,10 @@ def test_chained_recall_decodes_the_chain_and_trains_it_without_bptt():
     th.testing.assert_close(out.recalled_images["obs"], expected)
     stepped = model.decode_images(model.recall_chain_latents(out.latents[:3], steps[:3], th.zeros(3, dtype=th.bool)))
     assert not th.allclose(out.recalled_images["obs"][0], stepped["obs"][0])  # 3 = 2 + 1 jumps, 1 + 1 + 1 steps
+    assert_graph_reaches_parameters_only(out.recalled_images["obs"], model)  # the context stays data: no BPTT
     out.recalled_images["obs"].sum().backward()
     assert model.lag_head.weight.grad is not None and model.lag_head.weight.grad.abs().sum() > 0
     assert model.trunk.linear[0].weight.grad is not None and model.trunk.linear[0].weight.grad.abs().sum() > 0
-    assert not context.requires_grad  # the context stays data
     with pytest.raises(ValueError, match="recall_steps"):  # a lag position is not a step back
         model(obs, th.zeros(4, 1), th.zeros(4, 1), context, th.ones(4, 3), th.tensor([0, 1]))
     assert model(obs, th.zeros(4, 1), th.zeros(4, 1), context, th.ones(4, 3)).recalled_images is None  # not asked

@@ -10,6 +10,7 @@ from sb3_aerr import SAC, AERRReplayBuffer
 from sb3_aerr.common.losses import aerr_loss, gaussian_nll, lag_nll
 from sb3_aerr.common.torch_layers import AERRModel, GaussianHead, validate_obs_lags
 from sb3_aerr.common.type_aliases import AERRDecoded, AERRForward, DiagGaussian
+from tests.test_no_bptt import assert_graph_reaches_parameters_only
 
 OBS_SPACE = spaces.Box(-1000, 1000, (2,), np.float32)
 ACT_SPACE = spaces.Box(-1, 1, (1,), np.float32)
@@ -242,10 +243,10 @@ def test_image_recall_decodes_the_lag_heads_latent_and_trains_it_without_bptt():
     assert out.recalled_images is not None
     lag_latents = th.stack([out.decoded.lags[0, 1], out.decoded.lags[1, 2]])  # Z_{t-2} of sample 0, Z_{t-4} of 1
     th.testing.assert_close(out.recalled_images["obs"], model.decode_images(lag_latents)["obs"])
+    assert_graph_reaches_parameters_only(out.recalled_images["obs"], model)  # the context stays data: no BPTT
     out.recalled_images["obs"].sum().backward()
     assert model.lag_head.weight.grad is not None and model.lag_head.weight.grad.abs().sum() > 0
     assert model.trunk.linear[0].weight.grad is not None and model.trunk.linear[0].weight.grad.abs().sum() > 0
-    assert not context.requires_grad  # the context stays data
     assert model(obs, th.zeros(2, 1), th.zeros(2, 1), context, th.ones(2, 3)).recalled_images is None
 
 
@@ -264,7 +265,7 @@ def test_image_recall_of_a_batch_prefix_decodes_those_samples_only():
     out = model(obs, th.zeros(3, 1), th.zeros(3, 1), th.randn(3, 3, 3), th.ones(3, 3), th.tensor([1]))
     assert out.recalled_images is not None and out.recalled_images["obs"].shape == (1, 1, 36, 36)
     th.testing.assert_close(out.recalled_images["obs"], model.decode_images(out.decoded.lags[:1, 2])["obs"])
-    with pytest.raises(AssertionError):
+    with pytest.raises(AssertionError, match=r"torch.Size\(\[4\]\)"):  # more steps than samples
         model(obs, th.zeros(3, 1), th.zeros(3, 1), th.randn(3, 3, 3), th.ones(3, 3), th.zeros(4, dtype=th.long))
 
 

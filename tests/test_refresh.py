@@ -72,9 +72,16 @@ def test_sampled_slots_hold_current_means():
     assert model.logger.name_to_value["aerr/staleness"] > 0.1  # the random latents were far from the means
 
 
+def make_stale(buffer, seed: int) -> np.ndarray:
+    """Overwrite the stored latents with noise (far from any encoder's means) and return a copy of all latents."""
+    size = buffer.size()
+    buffer.latents[:size] = np.random.default_rng(seed).normal(size=buffer.latents[:size].shape)
+    return buffer.latents.copy()
+
+
 def test_refresh_off_keeps_latents():
     model = frozen_encoder_model(refresh=False)
-    before = model.replay_buffer.latents.copy()
+    before = make_stale(model.replay_buffer, 5)  # a write-back would now change them visibly
     model.train(gradient_steps=2, batch_size=24)
     np.testing.assert_array_equal(model.replay_buffer.latents, before)
 
@@ -144,15 +151,25 @@ def test_refresh_run_makes_the_context_the_current_encoders():
 def test_refresh_run_in_training_and_off_switch():
     model = frozen_encoder_model()
     model.policy.refresh_run = 4
-    before = model.replay_buffer.latents.copy()
+    buffer = model.replay_buffer
+    before = make_stale(buffer, 3)
+    captured = []
+    get_steps = buffer.get_steps
+    buffer.get_steps = lambda *a, **k: captured.append(get_steps(*a, **k)) or captured[-1]
     model.train(gradient_steps=1, batch_size=8)
+    # each sampled step's 4 predecessors in its episode (fewer near its start) were rewritten
+    rows, envs = captured[0].positions, captured[0].env_indices
+    run = {(row - back, env) for row, env in zip(rows, envs, strict=True) for back in range(1, 5)
+           if back <= buffer.episode_steps[row, env]}  # fmt: skip
+    assert run
+    assert all(np.all(buffer.latents[row, env] != before[row, env]) for row, env in run)
     # up to 8 sampled steps, 8 successors and 4 x 8 run steps were written
-    n_changed = int(np.any(model.replay_buffer.latents != before, axis=-1).sum())
-    assert 8 < n_changed <= 8 * (2 + 4)
+    n_changed = int(np.any(buffer.latents != before, axis=-1).sum())
+    assert len(run) < n_changed <= 8 * (2 + 4)
 
     frozen = frozen_encoder_model(refresh=False)
     frozen.policy.refresh_run = 4
-    before = frozen.replay_buffer.latents.copy()
+    before = make_stale(frozen.replay_buffer, 4)
     frozen.train(gradient_steps=2, batch_size=8)
     np.testing.assert_array_equal(frozen.replay_buffer.latents, before)
 
@@ -187,16 +204,18 @@ def test_sweep_order_covers_every_stored_step_once_by_episode_step():
 def test_sweep_runs_every_n_updates_and_respects_the_off_switch(monkeypatch):
     model = frozen_encoder_model()
     model.policy.refresh_sweep_every = 3
-    calls = []
-    monkeypatch.setattr(model, "_sweep_latents", lambda: calls.append(model._n_updates))
+    samples, calls = [], []  # the updates sampled so far in this train() call, when each sweep runs
+    sample_steps = model.replay_buffer.sample_steps
+    monkeypatch.setattr(model.replay_buffer, "sample_steps", lambda *a: samples.append(1) or sample_steps(*a))
+    monkeypatch.setattr(model, "_sweep_latents", lambda: calls.append(model._n_updates + len(samples)))
     n_updates = model._n_updates
     model.train(gradient_steps=7, batch_size=8)
-    # before the updates numbered 3 and 6 of the run (and 0 is never one)
+    # before the updates numbered 3, 6, ... (counted over the model's life; 0 is never one)
     expected = [u for u in range(n_updates, n_updates + 7) if u > 0 and u % 3 == 0]
-    assert len(calls) == len(expected) >= 2
+    assert calls == expected and len(expected) >= 2
 
     frozen = frozen_encoder_model(refresh=False)
     frozen.policy.refresh_sweep_every = 1
-    before = frozen.replay_buffer.latents.copy()
+    before = make_stale(frozen.replay_buffer, 6)
     frozen.train(gradient_steps=2, batch_size=8)
     np.testing.assert_array_equal(frozen.replay_buffer.latents, before)

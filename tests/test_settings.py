@@ -1,5 +1,7 @@
 """AERRPolicy settings: defaults by observation space, the latent the actor and critic read, conv precision."""
 
+import contextlib
+from collections.abc import Iterator
 from typing import Any
 
 import gymnasium as gym
@@ -137,10 +139,29 @@ def test_conv_autocast_modes():
         assert conv(x).dtype == (th.bfloat16 if native_bfloat16("cpu") else th.float32)
 
 
+@contextlib.contextmanager
+def conv_output_dtypes(module: th.nn.Module) -> Iterator[list[th.dtype]]:
+    """The output dtype of every conv and transposed conv of ``module`` run within the block, in call order."""
+    dtypes: list[th.dtype] = []
+    hooks = [
+        layer.register_forward_hook(lambda _module, _inputs, output: dtypes.append(output.dtype))
+        for layer in module.modules()
+        if isinstance(layer, th.nn.Conv2d | th.nn.ConvTranspose2d)
+    ]
+    try:
+        yield dtypes
+    finally:
+        for hook in hooks:
+            hook.remove()
+
+
 @pytest.mark.parametrize("conv_dtype", ["float32", "bfloat16"])
 def test_image_model_trains_in_each_precision_with_float32_outputs(conv_dtype):
     model = tiny_image_model(conv_dtype=conv_dtype)
     model.learn(50)
+    with conv_output_dtypes(model.policy.aerr) as dtypes:
+        model.train(gradient_steps=1, batch_size=8)
+    assert dtypes and set(dtypes) == {getattr(th, conv_dtype)}  # an update's convs run in the precision asked
     data = model.replay_buffer.sample(4)
     aerr = model.policy.aerr
     out = aerr(data.observations, data.prev_actions, data.firsts, data.context, data.context_mask)
@@ -156,6 +177,12 @@ def test_sac_input_latent_obs_feeds_the_features_beside_the_latent(tmp_path):
     model = tiny_image_model(sac_input="latent_obs", priors=("unconditional", "forward"))
     features_dim = model.policy.aerr.trunk.features_dim
     assert model.actor.features_dim == 8 + features_dim
+    # the actor reads [mu_t, trunk features of O_t], the features detached (SAC's losses stay out of the trunk)
+    latents, features = th.randn(3, 8, requires_grad=True), th.randn(3, features_dim, requires_grad=True)
+    actor_input = model.policy.actor_input(latents, features)
+    assert th.equal(actor_input, th.cat([latents, features], dim=1))
+    actor_input.sum().backward()
+    assert features.grad is None and th.equal(latents.grad, th.ones_like(latents))
     model.learn(50)
     obs = model.env.reset()
     action, state = model.predict(obs, None, np.ones(1, dtype=bool))
@@ -274,7 +301,14 @@ def test_acting_runs_the_image_networks_in_float32():
     policy = model.policy
     policy.set_training_mode(False)
     obs = th.as_tensor(CountingImageEnv(12).reset(seed=0)[0]).permute(2, 0, 1)[None]
-    latents, actor_input = policy.act_step(obs, policy.initial_memory(1))
+    with conv_output_dtypes(policy.aerr) as dtypes:
+        latents, actor_input = policy.act_step(obs, policy.initial_memory(1))
+    assert dtypes and set(dtypes) == {th.float32}  # the trunk's convs, in eval mode
+    policy.set_training_mode(True)
+    with conv_output_dtypes(policy.aerr) as dtypes:
+        policy.aerr.extract_features(policy.aerr.preprocess(obs.float()))
+    assert set(dtypes) == {th.bfloat16}  # while in training mode they run in bfloat16
+    policy.set_training_mode(False)
     action_dim = model.action_space.shape[0]
     reference = policy.aerr.encode(obs, th.zeros(1, action_dim), th.ones(1, 1), th.zeros(1, 2, 8), th.zeros(1, 2)).mean
     th.testing.assert_close(latents, reference.detach())

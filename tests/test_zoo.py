@@ -25,6 +25,7 @@ from sb3_aerr import SAC, AERRPolicy, zoo
 from sb3_aerr.common.augment import RandomShiftNStepReplayBuffer, RandomShiftReplayBuffer
 from sb3_aerr.common.callbacks import DockingEvalCallback, DockingStatsCallback
 from sb3_aerr.sac.baseline import SharedCnnSACPolicy
+from tests.test_cli_errors import cli_error
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "zoo_configs"
@@ -440,9 +441,13 @@ def test_curves_variant_names_and_params(tmp_path: Path, capsys: pytest.CaptureF
         curves.check_params(absent, params, record=False)
     assert not absent.parent.exists()
 
-    for argv in (["--params", "learning_starts:50"], ["--tag", "a/b"], ["--tag", ""], ["--threads", "0"]):
-        with pytest.raises(SystemExit):
-            curves.main(["--out", str(tmp_path), "--plot", *argv])
+    for argv, message in (
+        (["--params", "learning_starts:50"], "--params makes a variant: name it with --tag"),
+        (["--tag", "a/b"], "--tag must be letters, digits"),
+        (["--tag", ""], "--tag must be letters, digits"),
+        (["--threads", "0"], "--threads must be at least 1, got 0"),
+    ):
+        assert message in cli_error(capsys, curves.main, ["--out", str(tmp_path), "--plot", *argv])
     parser = argparse.ArgumentParser()
     curves.add_variant_arguments(parser)
     assert parser.parse_args(["--params", "gamma:0.9", "policy_kwargs:dict(a=1)"]).params == {
@@ -514,10 +519,12 @@ def test_curves_train_resume_and_final_eval(tmp_path: Path, capsys: pytest.Captu
 
     with pytest.raises(FileNotFoundError, match="no last checkpoint for aerr_sac seed 0"):
         curves.main(["--methods", "aerr_sac", "--seeds", "0", "--out", str(tmp_path), "--final-eval", "1"])
-    with pytest.raises(SystemExit):
-        curves.main([*common, "--final-eval", "-1"])
-    with pytest.raises(SystemExit):
-        curves.main([*common, "--final-eval", "1", "--plot"])
+    assert "--final-eval must be a number of episodes" in cli_error(
+        capsys, curves.main, [*common, "--final-eval", "-1"]
+    )
+    assert "--final-eval and --plot are separate runs" in cli_error(
+        capsys, curves.main, [*common, "--final-eval", "1", "--plot"]
+    )
 
 
 @pytest.mark.parametrize("name", ["_write_rows", "save_checkpoint"])
