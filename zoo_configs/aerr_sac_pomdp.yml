@@ -35,9 +35,9 @@ Pendulum-V-v0:                 # Pendulum-v1 observed as the angular velocity al
 # the same settings. The learning rate is constant (the zoo decays it linearly, lin_7.3e-4), as
 # the benchmark measured it.
 LunarLanderContinuous-P-v0:    # LunarLanderContinuous-v3 as (x, y, angle, leg contacts): no velocities
-  n_timesteps: 200000          # [measured] tuned full-state SAC's plateau by 60k-200k (section 26)
+  n_timesteps: 300000          # [measured] tuned full-state SAC's plateau, 250-300k on three seeds (section 29)
   policy: AERRPolicy
-  buffer_size: 200000          # [choice] every step of the run (the zoo: 1e6)
+  buffer_size: 300000          # [choice] every step of the run (the zoo: 1e6)
   learning_starts: 10000       # [zoo]
   batch_size: 256              # [zoo] [SB3]
   learning_rate: !!float 7.3e-4  # [zoo] constant
@@ -48,9 +48,9 @@ LunarLanderContinuous-P-v0:    # LunarLanderContinuous-v3 as (x, y, angle, leg c
   policy_kwargs: "dict(net_arch=[400, 300])"  # [zoo] SAC's actor and critic; the memory keeps its defaults
 
 LunarLanderContinuous-V-v0:    # as (vx, vy, angular velocity, leg contacts): no positions, no angle
-  n_timesteps: 200000          # [choice] as for -P (AERR-SAC measured on -V with SB3's settings only, section 26)
+  n_timesteps: 300000          # [choice] as for -P (the same full-state oracle; section 29)
   policy: AERRPolicy
-  buffer_size: 200000          # [choice] every step of the run
+  buffer_size: 300000          # [choice] every step of the run
   learning_starts: 10000       # [zoo]
   batch_size: 256              # [zoo] [SB3]
   learning_rate: !!float 7.3e-4  # [zoo] constant
