@@ -88,7 +88,7 @@ def test_registration_imports_nothing_optional() -> None:
         "import sys, envs.pomdp; envs.pomdp.register_pomdp_envs(); "
         "print([m for m in ('Box2D', 'pygame', 'pybullet', 'pybullet_envs_gymnasium', 'sb3_aerr') if m in sys.modules])"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300)
     assert out.stdout.strip() == "[]"
 
 
@@ -278,7 +278,7 @@ def test_oracle_env_of_a_locomotion_task_in_a_fresh_process() -> None:
         "env = bench.make_env(bench.RunSpec('HalfCheetahBullet-P-v0', 'sac_oracle', 0, 100, 100, 1, Path('.')), 0); "
         "print(env.observation_space.shape); env.close()"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300)
     assert out.stdout.strip().splitlines()[-1] == "(26,)"
 
 
