@@ -13,7 +13,7 @@ RoombaDock-v0:                 # [paper] 84x84 grayscale front camera (envs/: 10
   learning_starts: 10000       # [choice] 20 episodes of random actions (the encoder runs, DESIGN 1)
   batch_size: 256              # [SB3]
   learning_rate: !!float 3e-4  # [SB3] SAC's actor, critic and entropy coefficient
-  gamma: 0.99                  # [SB3] and the env's reward shaping (envs/, gamma=0.99)
+  gamma: 0.99                  # [SB3] (the env's reward shaping keeps its own gamma=1, envs/roomba_dock.py)
   tau: 0.005                   # [SB3]
   train_freq: 1                # [SB3] one update per environment step
   gradient_steps: 1            # [SB3]

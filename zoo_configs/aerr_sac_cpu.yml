@@ -58,8 +58,8 @@ RoombaDock-v0:
     recall_chain='none',
     conv_layers=((4, 2, 1), (4, 2, 1), (4, 2, 1), (4, 2, 1)),
   )"
-  # lags and priors as the paper [paper]; latent 64 (paper 512), MLPs of 128 (AERRPolicy default
-  # 512), decoder filters halved, trunk features 128 (paper-scale 512): [measured] cost above.
+  # lags and priors as the paper [paper]; latent 64 (paper 512), MLPs of 128 (AERRPolicy's image
+  # defaults: 512; the decoder torso none), decoder filters halved, trunk features 128 (paper-scale 512): [measured] cost above.
   # ent_coef: [measured] with SB3's initial temperature 1.0 and train_freq 2 the temperature was
   # still 0.12 after 15k steps (its log falls by about lr per update), so the entropy bonus outweighed
   # the shaped reward for most of a CPU run; no pixel method docked by 27.5k steps. SAC-AE and

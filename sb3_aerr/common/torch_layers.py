@@ -219,8 +219,8 @@ def conv_spec(height: int, width: int, conv_layers: ConvLayers = CONV_LAYERS) ->
 
 class AERRCnnExtractor(BaseFeaturesExtractor):
     """
-    Observation trunk of the AERR encoder for images (paper, section 5): four conv layers with
-    ReLU, then a fully connected layer.
+    Observation trunk of the AERR encoder for images (paper, section 5): conv layers with ReLU
+    (``conv_layers``; the paper has four), then a fully connected layer.
 
     :param observation_space: a channel-first image ``Box``
     :param features_dim: size of the output features

@@ -8,7 +8,8 @@ Memory tools of AERR (the paper's uses 2-4 and figures 1 and 5), on a trained AE
   in :mod:`sb3_aerr.memory.metrics`; figures in :mod:`sb3_aerr.memory.figures`;
   :class:`MemoryLogCallback` logs both to tensorboard during training.
 
-``python -m sb3_aerr.memory --model MODEL.zip --env RoombaDock-v0 --out DIR`` writes the figures and metrics.
+``python -m sb3_aerr.memory --model MODEL.zip --env RoombaDock-v0 --out DIR`` writes the figures and metrics
+(the env must give the model's observation space: ``--env-kwargs '{"image_size": 36}'`` for the CPU config's models).
 """
 
 from sb3_aerr.memory.associate import Association, associate

@@ -120,7 +120,8 @@ class SAC(SB3SAC):
     trains SAC's actor and critic on the refreshed latents. With SB3's own policies, and with
     the paper's baseline :class:`~sb3_aerr.sac.baseline.SharedCnnSACPolicy` (alias
     ``"SharedCnnPolicy"``: one CNN trained by the critic, detached for the actor), it is
-    stock SAC. All constructor parameters are SB3's SAC's; AERR settings go in ``policy_kwargs``.
+    stock SAC. The constructor takes SB3's SAC's parameters and two of its own (``early_train_freq``,
+    ``early_steps``, below); AERR settings go in ``policy_kwargs``.
     ``n_steps > 1`` gives n-step TD targets with AERR too: the AERR buffer sums the rewards of the
     window and the bootstrap latent is encoded at its end (one trunk pass, as with one-step targets).
 
