@@ -201,6 +201,8 @@ def probe(
             np.concatenate(inputs["mu_t"][:half]), y_train, np.concatenate(inputs["mu_t"][half:]), y_test
         ),
         "latent_norm": round(float(np.linalg.norm(np.concatenate(latents), axis=1).mean()), 3),
+        # each hidden dimension's spread on the scored episodes: a probe's residual sd is sd * sqrt(1 - R2)
+        "hidden_sd": [round(float(sd), 4) for sd in y_test.std(0)],
     }
 
 
