@@ -5,7 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from sb3_aerr.common.checks import check_count, check_n_step_returns, check_unit_interval, check_weight, check_widths
+from sb3_aerr.common.checks import (
+    check_count,
+    check_n_step_returns,
+    check_positive_or_none,
+    check_unit_interval,
+    check_weight,
+    check_widths,
+)
 
 
 def test_check_count_accepts_whole_numbers_and_returns_int():
@@ -31,6 +38,14 @@ def test_check_weight():
     for bad in (-0.1, math.inf, math.nan, False, "1"):
         with pytest.raises(ValueError, match=r"w must be a finite number >= 0, got"):
             check_weight("w", bad)
+
+
+def test_check_positive_or_none():
+    assert check_positive_or_none("b", None) is None
+    assert check_positive_or_none("b", np.int64(3)) == 3.0 and type(check_positive_or_none("b", 3)) is float
+    for bad in (0, -1.0, math.inf, math.nan, True, "3"):
+        with pytest.raises(ValueError, match=r"b must be a positive number or None, got"):
+            check_positive_or_none("b", bad)
 
 
 def test_check_unit_interval_bounds():

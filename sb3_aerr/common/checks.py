@@ -17,6 +17,7 @@ __all__ = [
     "check_count",
     "check_n_step_returns",
     "check_observation_space",
+    "check_positive_or_none",
     "check_unit_interval",
     "check_weight",
     "check_widths",
@@ -46,6 +47,19 @@ def check_weight(name: str, value: object) -> float:
         or value < 0
     ):
         raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return float(value)
+
+
+def check_positive_or_none(name: str, value: object) -> float | None:
+    """``value`` as a ``float``, which must be a finite number (not a bool) ``> 0``, or ``None``."""
+    if value is None:
+        return None
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float, np.integer, np.floating))
+        or not (math.isfinite(value) and value > 0)
+    ):
+        raise ValueError(f"{name} must be a positive number or None, got {value!r}")
     return float(value)
 
 

@@ -19,7 +19,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_
 from torch import nn
 
 from sb3_aerr.common.augment import random_shift
-from sb3_aerr.common.checks import check_count, check_weight, check_widths
+from sb3_aerr.common.checks import check_count, check_positive_or_none, check_weight, check_widths
 from sb3_aerr.common.type_aliases import AERRDecoded, AERRForward, DiagGaussian, TensorObs
 
 DEFAULT_LATENT_DIM = 512  # the paper: "two vectors of length 512"
@@ -585,11 +585,7 @@ class AERRModel(nn.Module):
         if conv_dtype not in CONV_DTYPES:
             raise ValueError(f"conv_dtype must be one of {CONV_DTYPES}, got {conv_dtype!r}")
         self.conv_dtype = conv_dtype
-        if latent_bound is not None and (
-            isinstance(latent_bound, bool) or not (latent_bound > 0 and math.isfinite(latent_bound))
-        ):
-            raise ValueError(f"latent_bound must be a positive number or None, got {latent_bound!r}")
-        self.latent_bound = latent_bound
+        self.latent_bound = check_positive_or_none("latent_bound", latent_bound)
         self.observation_space = observation_space
         self.latent_dim = latent_dim
         self.lags = lags

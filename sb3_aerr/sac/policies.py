@@ -1,7 +1,6 @@
 """Policies of AERR-SAC: SAC's actor and critic on the latent of a recurrent conditional VAE."""
 
 import copy
-import math
 from collections.abc import Mapping, Sequence
 from typing import Any, cast
 
@@ -19,6 +18,7 @@ from torch import nn
 from sb3_aerr.common.checks import (
     check_count,
     check_observation_space,
+    check_positive_or_none,
     check_unit_interval,
     check_weight,
     check_widths,
@@ -679,14 +679,12 @@ class AERRPolicy(SACPolicy):
         if likelihood not in LIKELIHOODS:
             raise ValueError(f"likelihood must be one of {LIKELIHOODS}, got {likelihood!r}")
         self.likelihood = likelihood
-        if aerr_learning_rate is not None and (
-            isinstance(aerr_learning_rate, bool) or not (aerr_learning_rate > 0 and math.isfinite(aerr_learning_rate))
-        ):
-            raise ValueError(f"aerr_learning_rate must be a positive number or None, got {aerr_learning_rate!r}")
+        check_positive_or_none("aerr_learning_rate", aerr_learning_rate)
         for name, flag in (
             ("linear_skip", linear_skip),
             ("critic_trains_encoder", critic_trains_encoder),
             ("forward_uses_action", forward_uses_action),
+            ("reward_uses_obs", reward_uses_obs),
         ):
             if not isinstance(flag, bool):  # a string "False" from a config would read as true
                 raise ValueError(f"{name} must be True or False, got {flag!r}")
@@ -707,8 +705,6 @@ class AERRPolicy(SACPolicy):
                 "which it only has with critic_trains_encoder=True"
             )
         self.recall_fraction = check_unit_interval("recall_fraction", recall_fraction, low_open=True)
-        if not isinstance(reward_uses_obs, bool):
-            raise ValueError(f"reward_uses_obs must be True or False, got {reward_uses_obs!r}")
         self.reward_variance_floor = check_unit_interval("reward_variance_floor", reward_variance_floor, high_open=True)
         if self.reward_variance_floor > 0 and likelihood == "unit":
             raise ValueError(
