@@ -117,6 +117,27 @@ def linear_r2(x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray, y_te
     return r2_list(residual, y_test.var(0))
 
 
+def residual_autocorrelation(
+    x_train: np.ndarray, y_train: np.ndarray, x_test: list[np.ndarray], y_test: list[np.ndarray], lags: tuple[int, ...]
+) -> dict[str, list[float]]:
+    """
+    The autocorrelation of the linear probe's error along the scored episodes, per target and lag: how a memory's
+    error of the velocity carries from one step to the next (i.i.d. noise: 0; a slowly drifting error: near 1).
+    """
+    a = np.c_[x_train.astype(np.float64), np.ones(len(x_train))]
+    w = np.linalg.lstsq(a, y_train.astype(np.float64), rcond=None)[0]
+    errors = [np.c_[x.astype(np.float64), np.ones(len(x))] @ w - y for x, y in zip(x_test, y_test, strict=True)]
+    centred = [e - np.concatenate(errors).mean(0) for e in errors]
+    variance = np.concatenate(centred).var(0)
+    return {
+        str(lag): [
+            round(float(v), 3)
+            for v in np.concatenate([e[lag:] * e[:-lag] for e in centred if len(e) > lag]).mean(0) / variance
+        ]
+        for lag in lags
+    }
+
+
 def r2_list(residual: np.ndarray, variance: np.ndarray) -> list[float | None]:
     """1 - residual / variance per target, rounded; None for a target that is constant on the test set."""
     return [round(float(1 - r / v), 3) if v > 0 else None for r, v in zip(residual, variance, strict=True)]
@@ -199,6 +220,9 @@ def probe(
         },
         "mlp r2 of mu_t": mlp_r2(
             np.concatenate(inputs["mu_t"][:half]), y_train, np.concatenate(inputs["mu_t"][half:]), y_test
+        ),
+        "linear error autocorrelation of mu_t, by lag": residual_autocorrelation(
+            np.concatenate(inputs["mu_t"][:half]), y_train, inputs["mu_t"][half:], hidden[half:], (1, 5, 20)
         ),
         "latent_norm": round(float(np.linalg.norm(np.concatenate(latents), axis=1).mean()), 3),
         # each hidden dimension's spread on the scored episodes: a probe's residual sd is sd * sqrt(1 - R2)
