@@ -255,6 +255,10 @@ def test_predict_resets_memory_at_episode_start():
         (dict(aerr_learning_rate=True), "aerr_learning_rate"),
         (dict(latent_bound=True), "latent_bound"),
         (dict(likelihood="unit", reward_variance_floor=0.1), "likelihood='unit' has none"),
+        (dict(reward_loss_weight=0.0, reward_uses_obs=True), "reward_uses_obs=True shapes the reward term"),
+        (dict(reward_loss_weight=0.0, reward_variance_floor=0.1), "reward_variance_floor=0.1 shapes the reward term"),
+        (dict(recall_fraction=0.5), "recall_fraction=0.5 thins the recall of past image frames"),
+        (dict(conv_dtype="bfloat16"), "conv_dtype='bfloat16' sets the precision of image convolutions"),
     ],
 )
 def test_bad_policy_kwargs(policy_kwargs, match):

@@ -80,6 +80,18 @@ def test_the_heads_exist_only_when_asked_and_compute_their_means():
     assert model(**data).rewards is None  # without A_t the heads do not run
 
 
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(reward_uses_obs=True), "reward_uses_obs=True shapes the reward head"),
+        (dict(conv_dtype="auto"), "conv_dtype='auto' sets the precision of image convolutions"),
+    ],
+)
+def test_settings_that_would_do_nothing_are_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        small_model(**kwargs)  # no reward head; a vector observation
+
+
 def test_the_reward_head_can_read_the_observation():
     data = batch()
     actions = th.rand(8, 1) * 2 - 1

@@ -622,6 +622,11 @@ class AERRModel(nn.Module):
         check_count("image_shift", image_shift)
         if image_shift and not self.image_keys:
             raise ValueError(f"image_shift={image_shift} shifts images, and this observation space has none")
+        if conv_dtype != "float32" and not self.image_keys:
+            raise ValueError(
+                f"conv_dtype={conv_dtype!r} sets the precision of image convolutions, "
+                "and this observation space has none"
+            )
         self.image_shift = int(image_shift)
         for key, part in observation_parts(observation_space).items():
             if key in self.image_keys:
@@ -653,6 +658,10 @@ class AERRModel(nn.Module):
         )
         # p(R_t | Z_t, A_t), or p(R_t | Z_t, O_t, A_t), a Gaussian: the reward of the step, which depends
         # on the state the latent must hold (with O_t given, on the part of it that O_t does not show)
+        if reward_uses_obs and not reward_head:
+            raise ValueError(
+                "reward_uses_obs=True shapes the reward head, which this model has not (reward_head=False)"
+            )
         self.reward_uses_obs = reward_uses_obs
         reward_in = latent_dim + self.action_dim + (features_dim if reward_uses_obs else 0)
         self.reward_head = (
