@@ -200,6 +200,18 @@ def test_train_cli_reports_a_bad_config_in_one_line(tmp_path):
     assert "Traceback" not in result.stderr and "unknown hyperparameter for aerr_sac 'batch_szie'" in result.stderr
 
 
+def test_train_cli_names_an_unknown_env_in_one_line(tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-m", "sb3_aerr.train", "--algo", "aerr_sac", "--env", "RoombaDok-v0",
+         "-conf", "zoo_configs/aerr_sac.yml", "-f", str(tmp_path / "logs")],
+        cwd=ROOT, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr
+    assert "--env 'RoombaDok-v0' is not a registered Gymnasium id (closest: RoombaDock-v0" in result.stderr
+    assert not (tmp_path / "logs").exists()
+
+
 @pytest.mark.parametrize(
     "argv, expected",
     [
