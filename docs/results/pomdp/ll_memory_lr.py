@@ -1,0 +1,91 @@
+"""
+One-off diagnostic of the POMDP issue (docs/results/pomdp/README.md, section 32): is the precision of AERR-SAC's
+memory of LunarLander-P's velocities set by the step size of its optimizer?
+
+An AERR-SAC checkpoint at 300k (section 29) and its own replay buffer (300k steps, kept fixed: no new data) train
+``--updates`` more updates (``model.train`` at the run's batch size, SAC's updates included, as in the run) with the
+VAE's learning rate set to ``--aerr-lr`` (the run's was SAC's, 7.3e-4). Before and after every ``--chunk`` updates
+the encoder follows the tuned oracle's (section 29) exact-state episodes on the -P observation, and a least-squares
+readout of (vx, vy, omega) from ``mu_t``, fitted on 10 episodes (env seeds from 5000000), is scored by its R2 on 20
+others (env seeds from 4000000): section 31's open-loop readout. Adam moves every weight by about its learning rate
+at each step, whatever the gradient's size, so a smaller step can settle finer; if the memory's precision is set by
+the step, a smaller one lifts the readout on the same data.
+
+    python docs/results/pomdp/ll_memory_lr.py runs/llzoo/LunarLanderContinuous-P-v0/aerr_sac+zoo/seed0 \
+        --oracle runs/llzoo/LunarLanderContinuous-v3/sac_oracle+zoo/seed0/model.zip --aerr-lr 5e-5 --out OUT.jsonl
+
+prints and appends one JSON line per probe.
+"""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from ll_noise_eval import FIT_SEED0, SEED0, play_on_memory, readout_r2
+from stable_baselines3 import SAC
+from stable_baselines3.common.logger import configure
+
+from sb3_aerr import SAC as AERRSAC
+
+
+def probe(oracle: SAC, model: AERRSAC, env: gym.Env, fits: int, episodes: int) -> list[float]:
+    """The open-loop readout's R2 of (vx, vy, omega) from ``model``'s latent on the oracle's episodes."""
+    fitted = [play_on_memory(oracle, model, env, FIT_SEED0 + i, None) for i in range(fits)]
+    x = np.concatenate([np.c_[f[2].astype(np.float64), np.ones(len(f[2]))] for f in fitted])
+    readout = np.linalg.lstsq(x, np.concatenate([f[3] for f in fitted]).astype(np.float64), rcond=None)[0]
+    return readout_r2([play_on_memory(oracle, model, env, SEED0 + i, None) for i in range(episodes)], readout)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("run", type=Path, help="an AERR-SAC run folder with model.zip and replay_buffer.pkl")
+    parser.add_argument("--oracle", type=Path, required=True, help="a full-state SAC checkpoint (model.zip)")
+    parser.add_argument("--aerr-lr", type=float, required=True)
+    parser.add_argument("--updates", type=int, default=10_000)
+    parser.add_argument("--chunk", type=int, default=2_500)
+    parser.add_argument("--seed", type=int, default=0, help="torch's seed for the updates")
+    parser.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args()
+    if not (np.isfinite(args.aerr_lr) and args.aerr_lr > 0):
+        parser.error(f"--aerr-lr must be a positive number, got {args.aerr_lr}")
+    if args.updates < 1 or args.chunk < 1:
+        parser.error("--updates and --chunk must be at least 1")
+    for path in (args.run / "model.zip", args.run / "replay_buffer.pkl", args.oracle):
+        if not path.is_file():
+            parser.error(f"no such file: {path}")
+    th.set_num_threads(1)
+    th.manual_seed(args.seed)
+    model = AERRSAC.load(args.run / "model.zip", device="cpu")
+    model.load_replay_buffer(args.run / "replay_buffer.pkl")
+    model.set_logger(configure(None, []))
+    policy = model.policy
+    policy.aerr_learning_rate = args.aerr_lr  # train() leaves a fixed VAE learning rate alone
+    for group in policy.aerr_optimizer.param_groups:
+        group["lr"] = args.aerr_lr
+    oracle = SAC.load(args.oracle, device="cpu")
+    env = gym.make("LunarLanderContinuous-v3")
+    start, done = time.perf_counter(), 0
+    while True:
+        line = {
+            "run": str(args.run),
+            "aerr_lr": args.aerr_lr,
+            "updates": done,
+            "readout_r2": probe(oracle, model, env, 10, 20),
+            "s": round(time.perf_counter() - start, 1),
+        }
+        print(json.dumps(line), flush=True)
+        with args.out.open("a") as f:
+            f.write(json.dumps(line) + "\n")
+        if done >= args.updates:
+            break
+        chunk = min(args.chunk, args.updates - done)
+        model.train(gradient_steps=chunk, batch_size=model.batch_size)
+        done += chunk
+
+
+if __name__ == "__main__":
+    main()
