@@ -11,6 +11,10 @@ others (env seeds from 4000000): section 31's open-loop readout. Adam moves ever
 at each step, whatever the gradient's size, so a smaller step can settle finer; if the memory's precision is set by
 the step, a smaller one lifts the readout on the same data.
 
+With ``--buffer`` the checkpoint trains on another run's replay buffer instead (section 33: does a memory trained on
+a hovering policy's data read a landing's velocities better once it trains on landings?); its stored latents, which
+the other run's encoder wrote, are first re-encoded by the checkpoint's (one refresh sweep, in order of episode step).
+
     python docs/results/pomdp/ll_memory_lr.py runs/llzoo/LunarLanderContinuous-P-v0/aerr_sac+zoo/seed0 \
         --oracle runs/llzoo/LunarLanderContinuous-v3/sac_oracle+zoo/seed0/model.zip --aerr-lr 5e-5 --out OUT.jsonl
 
@@ -45,6 +49,7 @@ def main() -> None:
     parser.add_argument("run", type=Path, help="an AERR-SAC run folder with model.zip and replay_buffer.pkl")
     parser.add_argument("--oracle", type=Path, required=True, help="a full-state SAC checkpoint (model.zip)")
     parser.add_argument("--aerr-lr", type=float, required=True)
+    parser.add_argument("--buffer", type=Path, help="another run's replay_buffer.pkl to train on (re-encoded first)")
     parser.add_argument("--updates", type=int, default=10_000)
     parser.add_argument("--chunk", type=int, default=2_500)
     parser.add_argument("--seed", type=int, default=0, help="torch's seed for the updates")
@@ -54,14 +59,17 @@ def main() -> None:
         parser.error(f"--aerr-lr must be a positive number, got {args.aerr_lr}")
     if args.updates < 1 or args.chunk < 1:
         parser.error("--updates and --chunk must be at least 1")
-    for path in (args.run / "model.zip", args.run / "replay_buffer.pkl", args.oracle):
+    buffer = args.buffer or args.run / "replay_buffer.pkl"
+    for path in (args.run / "model.zip", buffer, args.oracle):
         if not path.is_file():
             parser.error(f"no such file: {path}")
     th.set_num_threads(1)
     th.manual_seed(args.seed)
     model = AERRSAC.load(args.run / "model.zip", device="cpu")
-    model.load_replay_buffer(args.run / "replay_buffer.pkl")
+    model.load_replay_buffer(buffer)
     model.set_logger(configure(None, []))
+    if args.buffer is not None:
+        model._sweep_latents()  # the other encoder's latents, re-encoded by this one
     policy = model.policy
     policy.aerr_learning_rate = args.aerr_lr  # train() leaves a fixed VAE learning rate alone
     for group in policy.aerr_optimizer.param_groups:
@@ -73,6 +81,7 @@ def main() -> None:
         line = {
             "run": str(args.run),
             "aerr_lr": args.aerr_lr,
+            "buffer": str(buffer),
             "updates": done,
             "readout_r2": probe(oracle, model, env, 10, 20),
             "s": round(time.perf_counter() - start, 1),
