@@ -24,7 +24,7 @@ def main(argv: list[str] | None = None) -> None:
 
     :param argv: command-line arguments (``sys.argv[1:]`` by default)
     """
-    import envs  # noqa: F401  (registers RoombaDock-v0 and RoombaDockState-v0)
+    import envs  # noqa: F401  (registers the RoombaDock ids and the POMDP ids)
 
     old_argv = sys.argv
     if argv is not None:
@@ -46,7 +46,10 @@ def unknown_env_message(env_id: str) -> str:
 
     close = difflib.get_close_matches(env_id, list(gym.registry), n=3)
     hint = f" (closest: {', '.join(close)})" if close else ""
-    return f"--env {env_id!r} is not a registered Gymnasium id{hint}; envs registers RoombaDock-v0 and the POMDP ids"
+    return (
+        f"--env {env_id!r} is not a registered Gymnasium id{hint}; envs registers the RoombaDock ids "
+        "(RoombaDock-v0, RoombaDock64-v0, RoombaDockSparse-v0, RoombaDockState-v0) and the POMDP ids"
+    )
 
 
 if __name__ == "__main__":

@@ -292,3 +292,10 @@ def test_bad_recall_fraction_is_refused(bad):
 
     with pytest.raises(ValueError, match="recall_fraction"):
         tiny_image_model(obs_lags="lags", recall_fraction=bad)
+
+
+def test_recall_fraction_without_past_frames_to_recall_is_refused():
+    from tests.test_settings import tiny_image_model
+
+    with pytest.raises(ValueError, match="recall_fraction=0.5 thins the recall of past image frames"):
+        tiny_image_model(obs_lags=(), recall_fraction=0.5)

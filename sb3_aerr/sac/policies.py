@@ -717,7 +717,10 @@ class AERRPolicy(SACPolicy):
                 ("reward_variance_floor", self.reward_variance_floor, 0.0),
             ):
                 if value != off:
-                    raise ValueError(f"{name}={value!r} shapes the reward term, which reward_loss_weight=0 turns off")
+                    raise ValueError(
+                        f"{name}={value!r} shapes the reward term, which reward_loss_weight=0 turns off "
+                        "(the default for images)"
+                    )
         self.reward_warmup_steps = check_count(
             "reward_warmup_steps",
             defaults["reward_warmup_steps"] if reward_warmup_steps is None else reward_warmup_steps,
@@ -820,11 +823,10 @@ class AERRPolicy(SACPolicy):
             predict_next=self.loss_weights["predict_loss_weight"] > 0,
             **{key: self.aerr_kwargs[key] for key in MODEL_KWARGS},
         )
-        recalls_images = bool(self.aerr.image_keys and obs_lags and self.loss_weights["recall_loss_weight"] > 0)
-        if self.recall_fraction < 1 and not recalls_images:
+        if self.recall_fraction < 1 and not self.aerr.recall_image_keys:
             raise ValueError(
                 f"recall_fraction={recall_fraction!r} thins the recall of past image frames, which this policy has not "
-                "(it needs an image part, obs_lags and recall_loss_weight > 0)"
+                "(it needs an image part and obs_lags)"
             )
         self.target_encoder: nn.ModuleDict | None = self._make_target_encoder() if self.target_encoder_tau > 0 else None
         lr = aerr_learning_rate if aerr_learning_rate is not None else lr_schedule(1)
