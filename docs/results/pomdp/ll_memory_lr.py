@@ -32,16 +32,19 @@ import torch as th
 from ll_noise_eval import FIT_SEED0, SEED0, play_on_memory, readout_r2
 from stable_baselines3 import SAC
 from stable_baselines3.common.logger import configure
+from stable_baselines3.common.utils import set_random_seed
 
 from sb3_aerr import SAC as AERRSAC
+from sb3_aerr.sac.sac import eval_mode
 
 
 def probe(oracle: SAC, model: AERRSAC, env: gym.Env, fits: int, episodes: int) -> list[float]:
     """The open-loop readout's R2 of (vx, vy, omega) from ``model``'s latent on the oracle's episodes."""
-    fitted = [play_on_memory(oracle, model, env, FIT_SEED0 + i, None) for i in range(fits)]
-    x = np.concatenate([np.c_[f[2].astype(np.float64), np.ones(len(f[2]))] for f in fitted])
-    readout = np.linalg.lstsq(x, np.concatenate([f[3] for f in fitted]).astype(np.float64), rcond=None)[0]
-    return readout_r2([play_on_memory(oracle, model, env, SEED0 + i, None) for i in range(episodes)], readout)
+    with eval_mode(model.policy.aerr):  # acting's mode (model.train leaves the VAE in training mode)
+        fitted = [play_on_memory(oracle, model, env, FIT_SEED0 + i, None) for i in range(fits)]
+        x = np.concatenate([np.c_[f[3].astype(np.float64), np.ones(len(f[3]))] for f in fitted])
+        readout = np.linalg.lstsq(x, np.concatenate([f[4] for f in fitted]).astype(np.float64), rcond=None)[0]
+        return readout_r2([play_on_memory(oracle, model, env, SEED0 + i, None) for i in range(episodes)], readout)
 
 
 def main() -> None:
@@ -52,7 +55,7 @@ def main() -> None:
     parser.add_argument("--buffer", type=Path, help="another run's replay_buffer.pkl to train on (re-encoded first)")
     parser.add_argument("--updates", type=int, default=10_000)
     parser.add_argument("--chunk", type=int, default=2_500)
-    parser.add_argument("--seed", type=int, default=0, help="torch's seed for the updates")
+    parser.add_argument("--seed", type=int, default=0, help="the seed of the updates' sampling (torch, numpy)")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     if not (np.isfinite(args.aerr_lr) and args.aerr_lr > 0):
@@ -64,7 +67,6 @@ def main() -> None:
         if not path.is_file():
             parser.error(f"no such file: {path}")
     th.set_num_threads(1)
-    th.manual_seed(args.seed)
     model = AERRSAC.load(args.run / "model.zip", device="cpu")
     model.load_replay_buffer(buffer)
     model.set_logger(configure(None, []))
@@ -75,6 +77,7 @@ def main() -> None:
     for group in policy.aerr_optimizer.param_groups:
         group["lr"] = args.aerr_lr
     oracle = SAC.load(args.oracle, device="cpu")
+    set_random_seed(args.seed)  # after the loads, which seed torch, numpy and random with the saved models' seeds
     env = gym.make("LunarLanderContinuous-v3")
     start, done = time.perf_counter(), 0
     while True:

@@ -21,7 +21,8 @@ in place of the velocities.
 Every checkpoint plays ``--episodes`` deterministic episodes on env seeds from 4000000 (never used by the benchmark
 or the probes) at each noise setting; the noise generator is seeded per episode, so every setting plays the same
 starts. Prints one JSON line per (checkpoint, setting): the mean return, the share of episodes scoring 150
-or more, and the share that run to the 1000-step limit (hovering).
+or more (``landed``), the share that end with the lander at rest (``at_rest``: LunarLander's +100, which an episode
+cut off at the 1000-step limit never gets) and the share that run to that limit (``at_limit``).
 
     python docs/results/pomdp/ll_noise_eval.py runs/llzoo/LunarLanderContinuous-v3/sac_oracle+zoo/seed*/model.zip \
         --sd 0.060 0.049 0.032 --scales 0 0.5 1 2 --rhos 0 0.95
@@ -45,14 +46,16 @@ VELOCITIES = (2, 3, 5)  # vx, vy, angular velocity of the base state
 SEED0 = 4_000_000  # env seeds of the episodes
 FIT_SEED0 = 5_000_000  # env seeds of the episodes the memory's readout is fitted on
 NOISE_OFFSET = 9_000_000  # the noise generator's seed is the env seed plus this
-LANDED = 150.0  # a return at or above this counts as a landing (the readings of sections 28-29)
+LANDED = 150.0  # a return at or above this (the readings of sections 28-29)
+REST_REWARD = 100.0  # LunarLander's last reward when the lander comes to rest (at -100 it crashed or flew off)
 
 
-def play(model: SAC, env: gym.Env, seed: int, sd: np.ndarray, rho: float) -> tuple[float, int]:
+def play(model: SAC, env: gym.Env, seed: int, sd: np.ndarray, rho: float) -> tuple[float, int, bool]:
     """
     One deterministic episode with AR(1) noise (``rho = 0``: i.i.d.) of marginal sd ``sd`` on the velocities.
 
-    :return: the return and the episode's length
+    :return: the return, the episode's length and whether it ended at rest (LunarLander's +100 for a lander that
+        stops moving, the last reward of such an episode)
     """
     rng = np.random.default_rng(seed + NOISE_OFFSET)
     obs, _ = env.reset(seed=seed)
@@ -67,18 +70,19 @@ def play(model: SAC, env: gym.Env, seed: int, sd: np.ndarray, rho: float) -> tup
         length += 1
         done = terminated or truncated
         error = rho * error + np.sqrt(1.0 - rho**2) * rng.normal(0.0, sd)
-    return total, length
+    return total, length, bool(terminated and reward == REST_REWARD)
 
 
 def play_on_memory(
     model: SAC, memory_model: AERRSAC, env: gym.Env, seed: int, readout: np.ndarray | None
-) -> tuple[float, int, np.ndarray, np.ndarray]:
+) -> tuple[float, int, bool, np.ndarray, np.ndarray]:
     """
     One deterministic episode of the oracle while an AERR encoder follows it on the -P observation. With
     ``readout`` (``[D + 1, 3]``, a linear map from ``(mu_t, 1)``) the oracle reads the velocities from the latent;
     without, the exact ones.
 
-    :return: the return, the length, ``mu_t`` of every step ``[T, D]`` and the true velocities ``[T, 3]``
+    :return: the return, the length, whether it ended at rest, ``mu_t`` of every step ``[T, D]`` and the true
+        velocities ``[T, 3]``
     """
     policy = memory_model.policy
     kept = list(POMDP_TASKS["LunarLanderContinuous-P-v0"].indices)
@@ -100,13 +104,13 @@ def play_on_memory(
         total += float(reward)
         length += 1
         done = terminated or truncated
-    return total, length, np.array(latents), np.array(velocities)
+    return total, length, bool(terminated and reward == REST_REWARD), np.array(latents), np.array(velocities)
 
 
-def readout_r2(played: list[tuple[float, int, np.ndarray, np.ndarray]], readout: np.ndarray) -> list[float]:
+def readout_r2(played: list[tuple[float, int, bool, np.ndarray, np.ndarray]], readout: np.ndarray) -> list[float]:
     """R2 per velocity of the linear readout on the steps of ``played`` (episodes of :func:`play_on_memory`)."""
-    x = np.concatenate([np.c_[p[2].astype(np.float64), np.ones(len(p[2]))] for p in played])
-    y = np.concatenate([p[3] for p in played]).astype(np.float64)
+    x = np.concatenate([np.c_[p[3].astype(np.float64), np.ones(len(p[3]))] for p in played])
+    y = np.concatenate([p[4] for p in played]).astype(np.float64)
     return [round(float(v), 3) for v in 1 - ((x @ readout - y) ** 2).mean(0) / y.var(0)]
 
 
@@ -114,8 +118,8 @@ def memory_lines(model: SAC, path: Path, memory_path: Path, env: gym.Env, episod
     """The oracle ``model`` on an AERR latent's readout of the velocities (``--memory``): one result line."""
     memory_model = AERRSAC.load(memory_path, device="cpu")
     fitted = [play_on_memory(model, memory_model, env, FIT_SEED0 + i, None) for i in range(fits)]
-    x = np.concatenate([np.c_[f[2].astype(np.float64), np.ones(len(f[2]))] for f in fitted])
-    readout = np.linalg.lstsq(x, np.concatenate([f[3] for f in fitted]).astype(np.float64), rcond=None)[0]
+    x = np.concatenate([np.c_[f[3].astype(np.float64), np.ones(len(f[3]))] for f in fitted])
+    readout = np.linalg.lstsq(x, np.concatenate([f[4] for f in fitted]).astype(np.float64), rcond=None)[0]
     exact = [play_on_memory(model, memory_model, env, SEED0 + i, None) for i in range(episodes)]
     played = [play_on_memory(model, memory_model, env, SEED0 + i, readout) for i in range(episodes)]
     returns = np.array([p[0] for p in played])
@@ -125,6 +129,7 @@ def memory_lines(model: SAC, path: Path, memory_path: Path, env: gym.Env, episod
         "memory": str(memory_path),
         "mean_return": round(float(returns.mean()), 1),
         "landed": round(float((returns >= LANDED).mean()), 2),
+        "at_rest": round(float(np.mean([p[2] for p in played])), 2),
         "at_limit": round(float((lengths >= 1000).mean()), 2),
         # the readout's R2 per velocity on the same starts: driven by the exact state (open loop), and by itself
         "readout_r2_open_loop": readout_r2(exact, readout),
@@ -166,14 +171,15 @@ def main() -> None:
                     continue  # no noise: the same episodes whatever rho
                 sd = scale * np.asarray(args.sd, dtype=np.float64)
                 played = [play(model, env, SEED0 + i, sd, rho) for i in range(args.episodes)]
-                returns = np.array([r for r, _ in played])
-                lengths = np.array([n for _, n in played])
+                returns = np.array([p[0] for p in played])
+                lengths = np.array([p[1] for p in played])
                 line = {
                     "model": str(path),
                     "scale": scale,
                     "rho": rho if scale > 0 else None,
                     "mean_return": round(float(returns.mean()), 1),
                     "landed": round(float((returns >= LANDED).mean()), 2),
+                    "at_rest": round(float(np.mean([p[2] for p in played])), 2),
                     "at_limit": round(float((lengths >= 1000).mean()), 2),
                     "episodes": args.episodes,
                 }
