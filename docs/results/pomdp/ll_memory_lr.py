@@ -29,7 +29,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch as th
-from ll_noise_eval import FIT_SEED0, SEED0, play_on_memory, readout_r2
+from ll_noise_eval import FIT_SEED0, SEED0, fit_readout, play_on_memory, readout_r2
 from stable_baselines3 import SAC
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.utils import set_random_seed
@@ -42,8 +42,7 @@ def probe(oracle: SAC, model: AERRSAC, env: gym.Env, fits: int, episodes: int) -
     """The open-loop readout's R2 of (vx, vy, omega) from ``model``'s latent on the oracle's episodes."""
     with eval_mode(model.policy.aerr):  # acting's mode (model.train leaves the VAE in training mode)
         fitted = [play_on_memory(oracle, model, env, FIT_SEED0 + i, None) for i in range(fits)]
-        x = np.concatenate([np.c_[f[3].astype(np.float64), np.ones(len(f[3]))] for f in fitted])
-        readout = np.linalg.lstsq(x, np.concatenate([f[4] for f in fitted]).astype(np.float64), rcond=None)[0]
+        readout = fit_readout(fitted)
         return readout_r2([play_on_memory(oracle, model, env, SEED0 + i, None) for i in range(episodes)], readout)
 
 

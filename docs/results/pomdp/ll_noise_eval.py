@@ -107,6 +107,12 @@ def play_on_memory(
     return total, length, bool(terminated and reward == REST_REWARD), np.array(latents), np.array(velocities)
 
 
+def fit_readout(fitted: list[tuple[float, int, bool, np.ndarray, np.ndarray]]) -> np.ndarray:
+    """The least-squares map ``[D + 1, 3]`` from ``(mu_t, 1)`` to the velocities on the steps of ``fitted``."""
+    x = np.concatenate([np.c_[f[3].astype(np.float64), np.ones(len(f[3]))] for f in fitted])
+    return np.linalg.lstsq(x, np.concatenate([f[4] for f in fitted]).astype(np.float64), rcond=None)[0]
+
+
 def readout_r2(played: list[tuple[float, int, bool, np.ndarray, np.ndarray]], readout: np.ndarray) -> list[float]:
     """R2 per velocity of the linear readout on the steps of ``played`` (episodes of :func:`play_on_memory`)."""
     x = np.concatenate([np.c_[p[3].astype(np.float64), np.ones(len(p[3]))] for p in played])
@@ -118,8 +124,7 @@ def memory_lines(model: SAC, path: Path, memory_path: Path, env: gym.Env, episod
     """The oracle ``model`` on an AERR latent's readout of the velocities (``--memory``): one result line."""
     memory_model = AERRSAC.load(memory_path, device="cpu")
     fitted = [play_on_memory(model, memory_model, env, FIT_SEED0 + i, None) for i in range(fits)]
-    x = np.concatenate([np.c_[f[3].astype(np.float64), np.ones(len(f[3]))] for f in fitted])
-    readout = np.linalg.lstsq(x, np.concatenate([f[4] for f in fitted]).astype(np.float64), rcond=None)[0]
+    readout = fit_readout(fitted)
     exact = [play_on_memory(model, memory_model, env, SEED0 + i, None) for i in range(episodes)]
     played = [play_on_memory(model, memory_model, env, SEED0 + i, readout) for i in range(episodes)]
     returns = np.array([p[0] for p in played])
